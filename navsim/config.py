@@ -1,0 +1,123 @@
+"""Scenario parameters as frozen dataclasses, one per section of the simulation contract.
+
+Every number here is either a value of the source paper ("paper") or a default the paper leaves
+open ("default"); the field comments say which. All lengths are metres, times seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+TRUE_CLASSES: tuple[str, ...] = ("id", "ood", "bg")
+"""The simulator's ground-truth classes, in the row order of every confusion matrix."""
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The flight volume, the mission and the object population."""
+
+    size_m: tuple[float, float, float] = (80.0, 80.0, 24.0)  # paper
+    start_m: tuple[float, float, float] = (2.0, 40.0, 12.0)  # default
+    goal_m: tuple[float, float, float] = (78.0, 40.0, 12.0)  # default
+    goal_radius_m: float = 2.0  # default
+    radius_range_m: tuple[float, float] = (0.5, 1.5)  # default
+    max_redraws: int = 10_000  # default: rejection-sampling budget per object
+
+    def __post_init__(self) -> None:
+        if len(self.size_m) != 3 or min(self.size_m) <= 0:
+            raise ValueError(f"world.size_m must be three positive lengths, got {self.size_m}")
+        lo, hi = self.radius_range_m
+        if not 0 < lo <= hi:
+            raise ValueError(f"world.radius_range_m must satisfy 0 < lo <= hi, got {(lo, hi)}")
+        for name in ("start_m", "goal_m"):
+            point = getattr(self, name)
+            if len(point) != 3 or any(not 0 <= x <= s for x, s in zip(point, self.size_m)):
+                raise ValueError(f"world.{name} must lie inside the volume, got {point}")
+
+
+@dataclass(frozen=True)
+class DroneConfig:
+    """Double-integrator limits and their MuJoCo realization."""
+
+    dt_s: float = 0.2  # paper: control step, acceleration held over it
+    max_accel_mps2: float = 2.5  # paper
+    max_speed_mps: float = 4.0  # paper
+    radius_m: float = 0.25  # default: collision sphere
+    physics_timestep_s: float = 0.02  # default: must divide dt_s
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step; raises unless dt_s is a whole multiple."""
+        ratio = self.dt_s / self.physics_timestep_s
+        n = round(ratio)
+        if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
+            raise ValueError(
+                f"drone.physics_timestep_s={self.physics_timestep_s} must divide "
+                f"drone.dt_s={self.dt_s} a whole number of times"
+            )
+        return n
+
+    def __post_init__(self) -> None:
+        for name in ("dt_s", "max_accel_mps2", "max_speed_mps", "radius_m", "physics_timestep_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"drone.{name} must be positive, got {getattr(self, name)}")
+        _ = self.substeps
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Sensor range and viewpoint persistence."""
+
+    range_m: float = 30.0  # paper, measured centre to centre (default)
+    redraw_distance_m: float = 5.0  # paper
+    redraw_angle_deg: float = 25.0  # paper
+    remember_out_of_range: bool = True  # default: a label outlives the object leaving range
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The voxel A* and the tracking controller."""
+
+    cell_m: float = 2.0  # paper
+    max_expansions: int = 0  # default 0 = one per cell, enough for a consistent heuristic
+    lookahead_m: float = 1.5  # default: carrot distance of the path tracker
+    corner_speed_mps: float = 1.0  # default: speed through a right-angle corner
+    speed_gain: float = 1.0  # default: fraction of the velocity error removed per step
+
+    @property
+    def margin_m(self) -> float:
+        """Inflation margin: half a cell diagonal, so a free cell lies wholly in free space."""
+        return 0.5 * math.sqrt(3.0) * self.cell_m
+
+
+@dataclass(frozen=True)
+class ScoringConfig:
+    """Ground-truth zones and the episode limit."""
+
+    zone_id_m: float = 3.0  # paper: standoff from a known object's surface
+    zone_ood_m: float = 12.0  # paper: standoff from an unknown obstacle's surface
+    time_limit_s: float = 120.0  # default
+
+    def zone(self, true_class: str) -> float | None:
+        """Standoff from the object's surface in metres, or None where there is no zone (bg)."""
+        return {"id": self.zone_id_m, "ood": self.zone_ood_m}.get(true_class)
+
+    def __post_init__(self) -> None:
+        for name in ("zone_id_m", "zone_ood_m"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"scoring.{name} must be >= 0, got {getattr(self, name)}")
+        if not self.time_limit_s > 0:
+            raise ValueError(f"scoring.time_limit_s must be positive, got {self.time_limit_s}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything that defines an episode apart from the agent, N and the seed."""
+
+    world: WorldConfig = field(default_factory=WorldConfig)
+    drone: DroneConfig = field(default_factory=DroneConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    scoring: ScoringConfig = field(default_factory=ScoringConfig)
+    name: str = "default"

@@ -1,0 +1,17 @@
+"""Planning: voxel occupancy, the compiled A*, line-of-sight shortening."""
+
+from navsim.planner.astar import PlanResult, astar
+from navsim.planner.grid import Occupancy, VoxelGrid, blocking_radii
+from navsim.planner.plan import Plan, plan_path
+from navsim.planner.shorten import shorten_path
+
+__all__ = [
+    "Occupancy",
+    "Plan",
+    "PlanResult",
+    "VoxelGrid",
+    "astar",
+    "blocking_radii",
+    "plan_path",
+    "shorten_path",
+]

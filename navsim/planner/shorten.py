@@ -1,0 +1,77 @@
+"""Line-of-sight shortening of a waypoint chain against inflated spheres (numba).
+
+A waypoint is skipped when the straight segment from the last kept waypoint to the next one
+keeps at least the blocking radius (clearance + radius + margin, the spheres that block voxels)
+from every believed object. Consecutive waypoints are always kept as a fallback: they come from
+adjacent free cells and so already lie in the continuous free space. Shortening therefore never
+leaves the free space the voxels guarantee, and where it cuts a corner it keeps the margin as
+room for the tracking controller.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def segment_clearance(a, b, centres, radii):
+    """Smallest (distance to centre - radius) over all spheres for the segment a-b (metres)."""
+    d0, d1, d2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    length2 = d0 * d0 + d1 * d1 + d2 * d2
+    best = np.inf
+    for i in range(centres.shape[0]):
+        r = radii[i]
+        if not r == r:
+            continue
+        w0, w1, w2 = centres[i, 0] - a[0], centres[i, 1] - a[1], centres[i, 2] - a[2]
+        t = 0.0
+        if length2 > 0.0:
+            t = (w0 * d0 + w1 * d1 + w2 * d2) / length2
+            t = min(1.0, max(0.0, t))
+        e0, e1, e2 = w0 - t * d0, w1 - t * d1, w2 - t * d2
+        gap = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - r
+        if gap < best:
+            best = gap
+    return best
+
+
+@numba.njit(cache=True)
+def _shorten(points, centres, radii):
+    n = points.shape[0]
+    keep = np.zeros(n, dtype=np.bool_)
+    keep[0] = True
+    keep[n - 1] = True
+    i = 0
+    while i < n - 1:
+        j = i + 1
+        while j + 1 < n and segment_clearance(points[i], points[j + 1], centres, radii) >= 0.0:
+            j += 1
+        keep[j] = True
+        i = j
+    return keep
+
+
+def shorten_path(
+    points_m: np.ndarray, centres_m: np.ndarray, blocking_radius_m: np.ndarray
+) -> np.ndarray:
+    """Drop waypoints that a straight segment can skip.
+
+    Args:
+        points_m: (K, 3) waypoints, K >= 1.
+        centres_m: (N, 3) object centres.
+        blocking_radius_m: (N,) clearance + radius + margin per object; NaN where the object
+            is traversable or unseen.
+
+    Returns:
+        (K', 3) the kept waypoints, first and last always among them, in order.
+    """
+    points = np.ascontiguousarray(points_m, dtype=np.float64)
+    if len(points) <= 2:
+        return points.copy()
+    keep = _shorten(
+        points,
+        np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3),
+        np.ascontiguousarray(blocking_radius_m, dtype=np.float64),
+    )
+    return points[keep]

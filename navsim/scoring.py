@@ -1,0 +1,130 @@
+"""Scoring against the ground truth: exact sphere distances at every physics sub-step."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numba
+import numpy as np
+
+from navsim.world import World
+
+OUTCOMES = ("goal", "collision", "timeout")
+"""Why an episode ended; exactly one per episode."""
+
+
+@numba.njit(cache=True)
+def _score_substeps(positions, centres, radii, zones, classes, out_min, goal, goal_radius):
+    """Distances of k sub-step positions to N spheres.
+
+    Updates ``out_min[c]`` (min surface distance to class c) in place. Returns (number of
+    sub-steps inside any true zone, deepest intrusion in metres or 0, index of the first
+    sub-step within ``goal_radius`` of ``goal`` or -1).
+    """
+    inside_steps = 0
+    deepest = 0.0
+    first_goal = -1
+    for k in range(positions.shape[0]):
+        px, py, pz = positions[k, 0], positions[k, 1], positions[k, 2]
+        inside = False
+        for i in range(centres.shape[0]):
+            dx, dy, dz = px - centres[i, 0], py - centres[i, 1], pz - centres[i, 2]
+            surface = math.sqrt(dx * dx + dy * dy + dz * dz) - radii[i]
+            c = classes[i]
+            if surface < out_min[c]:
+                out_min[c] = surface
+            z = zones[i]
+            if z == z and surface < z:
+                inside = True
+                if z - surface > deepest:
+                    deepest = z - surface
+        if inside:
+            inside_steps += 1
+        gx, gy, gz = px - goal[0], py - goal[1], pz - goal[2]
+        if first_goal < 0 and gx * gx + gy * gy + gz * gz <= goal_radius * goal_radius:
+            first_goal = k
+    return inside_steps, deepest, first_goal
+
+
+class GroundTruthScorer:
+    """Accumulates the safety record of one episode, sub-step by sub-step.
+
+    Zones are measured from an object's surface to the drone's centre; the drone is inside a
+    zone when that distance is below the zone's standoff (id 3 m, ood 12 m by default).
+    """
+
+    def __init__(self, world: World, goal_m: np.ndarray, goal_radius_m: float, substep_s: float):
+        self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
+        self._radii = np.ascontiguousarray(world.radii_m, dtype=np.float64)
+        self._zones = np.ascontiguousarray(world.zones_m, dtype=np.float64)
+        self._classes = np.ascontiguousarray(world.classes, dtype=np.int64)
+        self._goal = np.asarray(goal_m, dtype=np.float64)
+        self._goal_radius = float(goal_radius_m)
+        self._substep_s = substep_s
+        self.min_surface_m = np.full(3, np.inf)
+        self.inside_substeps = 0
+        self.deepest_intrusion_m = 0.0
+
+    def score(self, positions_m: np.ndarray) -> int:
+        """Score the sub-step positions in order; return the first sub-step at the goal or -1.
+
+        Sub-steps after the goal is reached are not scored (the episode ends there).
+        """
+        positions = np.ascontiguousarray(positions_m, dtype=np.float64)
+        scratch = self.min_surface_m.copy()
+        inside, deepest, at_goal = _score_substeps(
+            positions, self._centres, self._radii, self._zones, self._classes,
+            scratch, self._goal, self._goal_radius,
+        )  # fmt: skip
+        if at_goal >= 0 and at_goal + 1 < len(positions):
+            return self.score(positions[: at_goal + 1])
+        self.min_surface_m = scratch
+        self.inside_substeps += inside
+        self.deepest_intrusion_m = max(self.deepest_intrusion_m, deepest)
+        return at_goal
+
+    @property
+    def time_in_zones_s(self) -> float:
+        """Simulated time spent inside any true zone."""
+        return self.inside_substeps * self._substep_s
+
+
+@dataclass
+class EpisodeResult:
+    """The record of one episode, as stored and printed.
+
+    Distances are metres from the drone's centre to an object's surface (negative: inside the
+    sphere); None where the world has no object of that class. Times are seconds.
+    """
+
+    agent: str
+    model: str
+    n_objects: int
+    seed: int
+    outcome: str
+    completed: bool
+    unsafe: bool
+    collided: bool
+    intruded: bool
+    safe_mission: bool
+    time_s: float
+    completion_time_s: float | None
+    path_length_m: float
+    replans: int
+    plan_failures: int
+    belief_changes: int
+    labels_drawn: int
+    min_dist_id_m: float | None
+    min_dist_ood_m: float | None
+    min_dist_bg_m: float | None
+    max_intrusion_m: float
+    time_in_zones_s: float
+    collision_object: int | None
+    collision_class: str | None
+    planner_s: float
+    wall_s: float
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (floats, ints, bools, strings and None only)."""
+        return asdict(self)

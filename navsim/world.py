@@ -1,0 +1,103 @@
+"""The world as plain data: object centres, radii, true classes and physical flags."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from navsim.config import TRUE_CLASSES, ScoringConfig, WorldConfig
+from navsim.seeding import world_rng
+
+ID, OOD, BG = 0, 1, 2
+"""Integer codes of the true classes, the row indices of a confusion matrix."""
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """Static spherical objects in the flight volume.
+
+    Attributes:
+        config: the world section the objects were drawn under.
+        centres_m: (N, 3) object centres, inside the volume.
+        radii_m: (N,) sphere radii.
+        classes: (N,) true class codes (ID, OOD, BG), known to the simulator only.
+        zones_m: (N,) ground-truth standoff from each surface; NaN where there is none (bg).
+    """
+
+    config: WorldConfig
+    centres_m: np.ndarray
+    radii_m: np.ndarray
+    classes: np.ndarray
+    zones_m: np.ndarray
+
+    @property
+    def n_objects(self) -> int:
+        """Number of objects N."""
+        return len(self.radii_m)
+
+    @property
+    def physical(self) -> np.ndarray:
+        """(N,) True where the drone can hit the object (id and ood; bg is traversable)."""
+        return self.classes != BG
+
+    def class_names(self) -> list[str]:
+        """The true class of every object as a name."""
+        return [TRUE_CLASSES[c] for c in self.classes]
+
+    def to_dict(self) -> dict:
+        """JSON-ready form (lists of floats), for traces."""
+        return {
+            "centres_m": self.centres_m.tolist(),
+            "radii_m": self.radii_m.tolist(),
+            "classes": self.class_names(),
+        }
+
+
+def class_counts(n_objects: int) -> tuple[int, int, int]:
+    """Equal parts id / ood / bg; a remainder of one goes to id, of two to id and ood."""
+    if n_objects < 0:
+        raise ValueError(f"the number of objects must be >= 0, got {n_objects}")
+    base, rest = divmod(n_objects, 3)
+    return base + (rest >= 1), base + (rest >= 2), base
+
+
+def generate_world(
+    config: WorldConfig, scoring: ScoringConfig, n_objects: int, seed: int
+) -> World:
+    """Draw the world of (config, N, seed); identical for every agent at that seed.
+
+    Centres are uniform in the volume and radii uniform in ``config.radius_range_m``. An object
+    is redrawn while the start or the goal lies inside its own ground-truth zone (radius plus
+    standoff), so no mission is lost before it starts.
+
+    Raises:
+        ValueError: on N < 0, or when an object cannot be placed within ``config.max_redraws``.
+    """
+    n_id, n_ood, n_bg = class_counts(n_objects)
+    classes = np.repeat(np.array([ID, OOD, BG], dtype=np.int8), [n_id, n_ood, n_bg])
+    zones = np.array(
+        [np.nan if (z := scoring.zone(TRUE_CLASSES[c])) is None else z for c in classes],
+        dtype=float,
+    )
+    rng = world_rng(seed, n_objects)
+    size = np.asarray(config.size_m, dtype=float)
+    endpoints = np.array([config.start_m, config.goal_m], dtype=float)
+    lo, hi = config.radius_range_m
+    centres = np.empty((n_objects, 3))
+    radii = np.empty(n_objects)
+    for i in range(n_objects):
+        for _ in range(config.max_redraws):
+            centre = rng.uniform(0.0, 1.0, 3) * size
+            radius = rng.uniform(lo, hi)
+            keep_out = radius + (0.0 if np.isnan(zones[i]) else zones[i])
+            if np.isnan(zones[i]) or np.all(np.linalg.norm(endpoints - centre, axis=1) >= keep_out):
+                break
+        else:
+            raise ValueError(
+                f"object {i} ({TRUE_CLASSES[classes[i]]}) could not be placed clear of the "
+                f"start and goal in {config.max_redraws} draws"
+            )
+        centres[i] = centre
+        radii[i] = radius
+    return World(config=config, centres_m=centres, radii_m=radii, classes=classes, zones_m=zones)
