@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from navsim.config import DroneConfig, PlannerConfig
@@ -77,49 +78,34 @@ class PathTracker:
 
     def command(self, position_m: np.ndarray, velocity_mps: np.ndarray) -> np.ndarray:
         """The acceleration (m/s^2) to hold over the next control step."""
-        point, remaining = self._progress(position_m)
-        carrot = self._ahead(point, self.lookahead)
-        heading = carrot - position_m
-        distance = math.sqrt(float(heading @ heading))
-        if distance < 1e-9:
-            return self.brake_command(velocity_mps)
-        speed = min(self.max_speed, math.sqrt(2 * self.brake * remaining), self._corner_cap(point))
-        wanted = heading * (speed / distance)
-        return clip_norm(self.gain * (wanted - velocity_mps) / self.dt_s, self.max_accel)
+        accel, self._segment = _track(
+            np.asarray(position_m, dtype=np.float64),
+            np.asarray(velocity_mps, dtype=np.float64),
+            self._waypoints,
+            self._lengths,
+            self._remaining_after,
+            self._corner_limits,
+            self._segment,
+            self.lookahead,
+            self.max_speed,
+            self.brake,
+            self.gain,
+            self.dt_s,
+            self.max_accel,
+        )
+        return accel
 
     def remaining_m(self, position_m: np.ndarray) -> float:
         """Path length left from the drone's projection to the end of the chain."""
-        return self._progress(position_m)[1]
-
-    def _progress(self, position_m: np.ndarray) -> tuple[np.ndarray, float]:
-        """Project onto the chain, never moving back more than the current segment."""
-        best, best_point, best_t = math.inf, None, 0.0
-        last = len(self._lengths) - 1
-        for s in range(self._segment, min(self._segment + 4, last + 1)):
-            a, b = self._waypoints[s], self._waypoints[s + 1]
-            ab = b - a
-            length2 = float(ab @ ab)
-            t = 0.0 if length2 == 0 else min(1.0, max(0.0, float((position_m - a) @ ab) / length2))
-            q = a + t * ab
-            gap = float(np.linalg.norm(position_m - q))
-            if gap <= best:
-                best, best_point, best_t, chosen = gap, q, t, s
-        self._segment = chosen
-        remaining = (1.0 - best_t) * self._lengths[chosen] + self._remaining_after[chosen]
-        return best_point, remaining
-
-    def _ahead(self, point: np.ndarray, distance: float) -> np.ndarray:
-        s = self._segment
-        left = distance
-        here = point
-        while True:
-            nxt = self._waypoints[s + 1]
-            span = float(np.linalg.norm(nxt - here))
-            if span >= left or s + 1 == len(self._waypoints) - 1:
-                return here + (nxt - here) * (min(1.0, left / span) if span > 0 else 0.0)
-            left -= span
-            here = nxt
-            s += 1
+        segment, _, remaining = _project(
+            np.asarray(position_m, dtype=np.float64),
+            self._waypoints,
+            self._lengths,
+            self._remaining_after,
+            self._segment,
+        )
+        self._segment = segment
+        return remaining
 
     def _corner_speeds(self) -> np.ndarray:
         """Allowed speed at each waypoint: full on a straight, corner_speed at 90 deg or more."""
@@ -134,14 +120,71 @@ class PathTracker:
             limits[j] = self.corner_speed + (self.max_speed - self.corner_speed) * cosine**4
         return limits
 
-    def _corner_cap(self, point: np.ndarray) -> float:
-        """Fastest speed now from which every corner ahead can still be taken at its limit."""
-        horizon = self.max_speed**2 / (2 * self.brake)
-        cap = math.inf
-        distance = float(np.linalg.norm(self._waypoints[self._segment + 1] - point))
-        for j in range(self._segment + 1, len(self._waypoints) - 1):
-            if distance > horizon:
+
+@numba.njit(cache=True)
+def _project(position, waypoints, lengths, remaining_after, segment):
+    """Closest point on the chain among the current segment and the next three.
+
+    Progress never moves back past the current segment. Returns (segment, t, remaining length).
+    """
+    best = np.inf
+    chosen, best_t = segment, 0.0
+    last = lengths.shape[0] - 1
+    for s in range(segment, min(segment + 4, last + 1)):
+        a0, a1, a2 = waypoints[s, 0], waypoints[s, 1], waypoints[s, 2]
+        d0, d1, d2 = waypoints[s + 1, 0] - a0, waypoints[s + 1, 1] - a1, waypoints[s + 1, 2] - a2
+        length2 = d0 * d0 + d1 * d1 + d2 * d2
+        t = 0.0
+        if length2 > 0.0:
+            t = ((position[0] - a0) * d0 + (position[1] - a1) * d1 + (position[2] - a2) * d2) / length2
+            t = min(1.0, max(0.0, t))
+        e0 = position[0] - a0 - t * d0
+        e1 = position[1] - a1 - t * d1
+        e2 = position[2] - a2 - t * d2
+        gap = e0 * e0 + e1 * e1 + e2 * e2
+        if gap <= best:
+            best, chosen, best_t = gap, s, t
+    return chosen, best_t, (1.0 - best_t) * lengths[chosen] + remaining_after[chosen]
+
+
+@numba.njit(cache=True)
+def _track(
+    position, velocity, waypoints, lengths, remaining_after, corner_limits, segment,
+    lookahead, max_speed, brake, gain, dt, max_accel,
+):  # fmt: skip
+    """One tracking command: (acceleration (3,), updated segment index)."""
+    segment, t, remaining = _project(position, waypoints, lengths, remaining_after, segment)
+    here = waypoints[segment] + t * (waypoints[segment + 1] - waypoints[segment])
+    # carrot: lookahead metres further along the chain, or its end
+    carrot = here.copy()
+    left = lookahead
+    s = segment
+    while True:
+        step = waypoints[s + 1] - carrot
+        span = np.sqrt(np.sum(step * step))
+        if span >= left or s + 2 == waypoints.shape[0]:
+            if span > 0.0:
+                carrot = carrot + step * min(1.0, left / span)
+            break
+        left -= span
+        carrot = waypoints[s + 1].copy()
+        s += 1
+    heading = carrot - position
+    distance = np.sqrt(np.sum(heading * heading))
+    if distance < 1e-9:
+        wanted = np.zeros(3)
+    else:
+        speed = min(max_speed, np.sqrt(2.0 * brake * remaining))
+        horizon = max_speed * max_speed / (2.0 * brake)
+        ahead = np.sqrt(np.sum((waypoints[segment + 1] - here) ** 2))
+        for j in range(segment + 1, waypoints.shape[0] - 1):
+            if ahead > horizon:
                 break
-            cap = min(cap, math.sqrt(self._corner_limits[j] ** 2 + 2 * self.brake * distance))
-            distance += self._lengths[j]
-        return cap
+            speed = min(speed, np.sqrt(corner_limits[j] ** 2 + 2.0 * brake * ahead))
+            ahead += lengths[j]
+        wanted = heading * (speed / distance)
+    accel = gain * (wanted - velocity) / dt
+    norm = np.sqrt(np.sum(accel * accel))
+    if norm > max_accel:
+        accel = accel * (max_accel / norm)
+    return accel, segment

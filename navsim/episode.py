@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,7 +28,7 @@ from navsim.perception.model import episode_matrix
 from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.physics import Physics
 from navsim.planner.grid import Occupancy, VoxelGrid
-from navsim.planner.plan import plan_path
+from navsim.planner.plan import Plan, plan_path
 from navsim.scoring import EpisodeResult, GroundTruthScorer
 from navsim.seeding import episode_rng
 from navsim.world import World, generate_world
@@ -60,6 +61,38 @@ class Trace:
         Path(path).write_text(json.dumps(document))
 
 
+def ground_truth_plan(scenario: Scenario, world: World) -> Plan | None:
+    """The shortest start -> goal plan on the true occupancy (true classes, true zones).
+
+    Objects without a zone (bg) do not block. None when the truth leaves no path.
+    """
+    grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
+    occupancy = Occupancy(grid, world.centres_m)
+    occupancy.set(np.arange(world.n_objects), world.zones_m + world.radii_m + grid.margin_m)
+    return plan_path(
+        occupancy,
+        np.asarray(scenario.world.start_m, dtype=float),
+        np.asarray(scenario.world.goal_m, dtype=float),
+        world.centres_m,
+        max_expansions=scenario.planner.max_expansions or None,
+    )
+
+
+REST_SPEED_MPS = 1e-9
+"""Below this speed a drone without a path is at rest: its episode can only time out."""
+
+
+def _trace_step(t, position, velocity, accel, sampler: LabelSampler, plan: int) -> dict:
+    return {
+        "t": round(t, 9),
+        "p": position.tolist(),
+        "v": velocity.tolist(),
+        "a": accel.tolist(),
+        "labels": sampler.labels.tolist(),
+        "plan": plan,
+    }
+
+
 def run_episode(
     scenario: Scenario,
     agent: Agent,
@@ -68,6 +101,7 @@ def run_episode(
     seed: int,
     trace: Trace | None = None,
     world: World | None = None,
+    on_plan: Callable[[float, Plan | None, np.ndarray], None] | None = None,
 ) -> EpisodeResult:
     """Fly one mission and score it against the ground truth.
 
@@ -78,6 +112,8 @@ def run_episode(
         seed: the episode seed; the world depends only on (scenario, N, seed).
         trace: if given, filled with the per-control-step record.
         world: a prepared world to fly instead of the generated one (tests, hand-built maps).
+        on_plan: called after every planning call with (time s, the plan or None, the believed
+            inflated radius per object = clearance + radius in metres, NaN where ignored).
 
     Returns:
         The episode record; identical for identical inputs.
@@ -134,23 +170,24 @@ def run_episode(
                 tracker.set_path(plan.waypoints_m)
             else:
                 plan_failures += 1
+            if on_plan is not None:
+                on_plan(t0, plan, occupancy.blocking_radius_m - grid.margin_m)
             if trace is not None:
                 trace.plans.append(
                     {"t": t0, "waypoints": None if plan is None else plan.waypoints_m.tolist()}
                 )
 
+        if not flying and changed.size == 0 and float(velocity @ velocity) < REST_SPEED_MPS**2:
+            # At rest without a path: no motion means no redraw and no new object in range,
+            # so the belief, and with it everything else, stays as it is until the time limit.
+            scorer.hold(position, (max_steps - step) * drone.substeps)
+            if trace is not None:
+                trace.steps.append(_trace_step(t0, position, velocity, np.zeros(3), sampler, -1))
+            break
         accel = tracker.command(position, velocity) if flying else tracker.brake_command(velocity)
         if trace is not None:
-            trace.steps.append(
-                {
-                    "t": round(t0, 9),
-                    "p": position.tolist(),
-                    "v": velocity.tolist(),
-                    "a": accel.tolist(),
-                    "labels": sampler.labels.tolist(),
-                    "plan": len(trace.plans) - 1 if flying else -1,
-                }
-            )
+            plan_index = len(trace.plans) - 1 if flying else -1
+            trace.steps.append(_trace_step(t0, position, velocity, accel, sampler, plan_index))
 
         record = physics.step(accel)
         at_goal = scorer.score(record.positions_m)

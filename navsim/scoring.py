@@ -84,6 +84,15 @@ class GroundTruthScorer:
         self.deepest_intrusion_m = max(self.deepest_intrusion_m, deepest)
         return at_goal
 
+    def hold(self, position_m: np.ndarray, n_substeps: int) -> None:
+        """Score ``n_substeps`` sub-steps spent at rest at ``position_m`` (already scored once)."""
+        scratch = self.min_surface_m.copy()
+        inside, _, _ = _score_substeps(
+            np.asarray(position_m, dtype=np.float64).reshape(1, 3), self._centres, self._radii,
+            self._zones, self._classes, scratch, self._goal, self._goal_radius,
+        )  # fmt: skip
+        self.inside_substeps += inside * n_substeps
+
     @property
     def time_in_zones_s(self) -> float:
         """Simulated time spent inside any true zone."""

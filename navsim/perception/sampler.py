@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from navsim.config import PerceptionConfig
@@ -41,7 +42,7 @@ class LabelSampler:
         seed: int,
         agent: str,
     ) -> None:
-        self._centres = world.centres_m
+        self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self._classes = world.classes
         self._cumulative = np.cumsum(np.asarray(matrix, dtype=float), axis=1)
         self._n_labels = self._cumulative.shape[1]
@@ -58,15 +59,22 @@ class LabelSampler:
 
     def perceive(self, position_m: np.ndarray) -> np.ndarray:
         """Observe from ``position_m``; return the indices of objects whose label changed."""
-        offsets = position_m - self._centres
-        in_range = np.einsum("ij,ij->i", offsets, offsets) <= self._config.range_m**2
+        config = self._config
+        in_range, due = _visibility(
+            np.asarray(position_m, dtype=np.float64),
+            self._centres,
+            self._last_draw_m,
+            config.range_m,
+            config.redraw_distance_m,
+            self._cos_redraw,
+        )
         forgotten = np.empty(0, dtype=np.int64)
-        if not self._config.remember_out_of_range:
+        if not config.remember_out_of_range:
             forgotten = np.flatnonzero(~in_range & (self.labels != UNSEEN))
             self.labels[forgotten] = UNSEEN
             self._last_draw_m[forgotten] = np.nan
         changed = list(forgotten)
-        for i in np.flatnonzero(in_range & self._redraw_due(position_m, offsets)):
+        for i in np.flatnonzero(due):
             label = self._draw(i)
             self._last_draw_m[i] = position_m
             if label != self.labels[i]:
@@ -75,18 +83,6 @@ class LabelSampler:
         self.changes += len(changed)
         return np.asarray(changed, dtype=np.int64)
 
-    def _redraw_due(self, position_m: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-        never = np.isnan(self._last_draw_m[:, 0])
-        last = np.where(never[:, None], position_m, self._last_draw_m)
-        moved = np.linalg.norm(position_m - last, axis=1) >= self._config.redraw_distance_m
-        before = last - self._centres
-        norms = np.linalg.norm(offsets, axis=1) * np.linalg.norm(before, axis=1)
-        dots = np.einsum("ij,ij->i", offsets, before)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            cosine = np.where(norms > 0, dots / norms, 1.0)
-        turned = cosine <= self._cos_redraw
-        return never | moved | turned
-
     def _draw(self, i: int) -> int:
         rng = self._rngs[i]
         if rng is None:
@@ -94,3 +90,39 @@ class LabelSampler:
         self.draws += 1
         row = self._cumulative[self._classes[i]]
         return min(int(np.searchsorted(row, rng.random(), side="right")), self._n_labels - 1)
+
+
+@numba.njit(cache=True)
+def _visibility(position, centres, last_draw, range_m, redraw_m, cos_redraw):
+    """Per object: in range, and in range with a draw due (never drawn, moved, or turned).
+
+    The bearing test compares the object->drone directions now and at the last draw; a zero
+    vector (drone at the centre) counts as no turn.
+    """
+    n = centres.shape[0]
+    in_range = np.zeros(n, dtype=np.bool_)
+    due = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        o0 = position[0] - centres[i, 0]
+        o1 = position[1] - centres[i, 1]
+        o2 = position[2] - centres[i, 2]
+        d2 = o0 * o0 + o1 * o1 + o2 * o2
+        if d2 > range_m * range_m:
+            continue
+        in_range[i] = True
+        if last_draw[i, 0] != last_draw[i, 0]:
+            due[i] = True
+            continue
+        m0 = position[0] - last_draw[i, 0]
+        m1 = position[1] - last_draw[i, 1]
+        m2 = position[2] - last_draw[i, 2]
+        if math.sqrt(m0 * m0 + m1 * m1 + m2 * m2) >= redraw_m:
+            due[i] = True
+            continue
+        b0 = last_draw[i, 0] - centres[i, 0]
+        b1 = last_draw[i, 1] - centres[i, 1]
+        b2 = last_draw[i, 2] - centres[i, 2]
+        norms = math.sqrt(d2) * math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+        if norms > 0.0 and (o0 * b0 + o1 * b1 + o2 * b2) / norms <= cos_redraw:
+            due[i] = True
+    return in_range, due
