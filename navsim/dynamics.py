@@ -148,6 +148,18 @@ def _project(position, waypoints, lengths, remaining_after, segment):
 
 
 @numba.njit(cache=True)
+def _stopping_speed(distance, final_speed, brake, dt):
+    """Fastest speed from which braking at ``brake`` reaches ``final_speed`` within ``distance``.
+
+    Discrete-time form: the command is held for a step of ``dt`` before it can react, which
+    costs about half a step of travel, so v^2 / 2b + v dt / 2 = distance + final^2 / 2b.
+    """
+    budget = distance + final_speed * final_speed / (2.0 * brake)
+    half = 0.5 * brake * dt
+    return -half + np.sqrt(half * half + 2.0 * brake * budget)
+
+
+@numba.njit(cache=True)
 def _track(
     position, velocity, waypoints, lengths, remaining_after, corner_limits, segment,
     lookahead, max_speed, brake, gain, dt, max_accel,
@@ -174,13 +186,15 @@ def _track(
     if distance < 1e-9:
         wanted = np.zeros(3)
     else:
-        speed = min(max_speed, np.sqrt(2.0 * brake * remaining))
-        horizon = max_speed * max_speed / (2.0 * brake)
+        # the chain is never shorter than the straight line to its end (overshoot included)
+        remaining = max(remaining, np.sqrt(np.sum((waypoints[-1] - position) ** 2)))
+        speed = min(max_speed, _stopping_speed(remaining, 0.0, brake, dt))
+        horizon = max_speed * max_speed / (2.0 * brake) + max_speed * dt
         ahead = np.sqrt(np.sum((waypoints[segment + 1] - here) ** 2))
         for j in range(segment + 1, waypoints.shape[0] - 1):
             if ahead > horizon:
                 break
-            speed = min(speed, np.sqrt(corner_limits[j] ** 2 + 2.0 * brake * ahead))
+            speed = min(speed, _stopping_speed(ahead, corner_limits[j], brake, dt))
             ahead += lengths[j]
         wanted = heading * (speed / distance)
     accel = gain * (wanted - velocity) / dt

@@ -40,6 +40,15 @@ class PlanResult:
     expansions: int
     escape_cells: int = 0
 
+    def followed_by(self, rest: PlanResult) -> PlanResult:
+        """This leg, then ``rest`` starting from this leg's last cell."""
+        return PlanResult(
+            path=np.vstack([self.path[:-1], rest.path]),
+            cost=self.cost + rest.cost,
+            expansions=self.expansions + rest.expansions,
+            escape_cells=self.escape_cells,
+        )
+
 
 def _neighbour_table() -> tuple[np.ndarray, np.ndarray]:
     offsets = np.array(
@@ -119,12 +128,10 @@ def _pop(heap, where, f, g, size):
 
 
 @numba.njit(cache=True)
-def _search(blocked, start, goal, offsets, step_costs, max_expansions, escape):
-    """One best-first search over flat cell indices.
+def _search(blocked, start, goal, offsets, step_costs, max_expansions):
+    """A* over flat cell indices from ``start`` to ``goal`` through free cells.
 
-    escape=False: A* from ``start`` to ``goal`` through free cells.
-    escape=True: Dijkstra from ``start`` through blocked cells until a free cell is popped;
-    ``goal`` is ignored. Returns (parent array, reached cell or -1, cost, expansions).
+    Returns (parent array, goal or -1, cost in cells, expansions).
     """
     nx, ny, nz = blocked.shape
     flat = blocked.ravel()
@@ -136,12 +143,9 @@ def _search(blocked, start, goal, offsets, step_costs, max_expansions, escape):
     heap = np.empty(n, dtype=np.int64)
     where = np.full(n, -1, dtype=np.int64)
     gx, gy, gz = goal // (ny * nz), (goal // nz) % ny, goal % nz
+    sx, sy, sz = start // (ny * nz), (start // nz) % ny, start % nz
     g[start] = 0.0
-    if escape:
-        f[start] = 0.0
-    else:
-        sx, sy, sz = start // (ny * nz), (start // nz) % ny, start % nz
-        f[start] = _octile(sx, sy, sz, gx, gy, gz)
+    f[start] = _octile(sx, sy, sz, gx, gy, gz)
     heap[0] = start
     where[start] = 0
     size = 1
@@ -149,10 +153,7 @@ def _search(blocked, start, goal, offsets, step_costs, max_expansions, escape):
     while size > 0:
         node, size = _pop(heap, where, f, g, size)
         closed[node] = True
-        if escape:
-            if not flat[node]:
-                return parent, node, g[node], expansions
-        elif node == goal:
+        if node == goal:
             return parent, node, g[node], expansions
         if expansions >= max_expansions:
             break
@@ -163,13 +164,13 @@ def _search(blocked, start, goal, offsets, step_costs, max_expansions, escape):
             if cx < 0 or cy < 0 or cz < 0 or cx >= nx or cy >= ny or cz >= nz:
                 continue
             nb = (cx * ny + cy) * nz + cz
-            if closed[nb] or (flat[nb] and not escape):
+            if closed[nb] or flat[nb]:
                 continue
             cost = g[node] + step_costs[k]
             if cost < g[nb]:
                 g[nb] = cost
                 parent[nb] = node
-                f[nb] = cost if escape else cost + _octile(cx, cy, cz, gx, gy, gz)
+                f[nb] = cost + _octile(cx, cy, cz, gx, gy, gz)
                 if where[nb] < 0:
                     heap[size] = nb
                     where[nb] = size
@@ -181,10 +182,84 @@ def _search(blocked, start, goal, offsets, step_costs, max_expansions, escape):
 
 
 @numba.njit(cache=True)
-def _trace(parent, start, end):
+def _outside_cores(x, y, z, cell, centres, cores):
+    """True when the centre of cell (x, y, z) lies outside every core sphere."""
+    px, py, pz = (x + 0.5) * cell, (y + 0.5) * cell, (z + 0.5) * cell
+    for i in range(centres.shape[0]):
+        r = cores[i]
+        if not r == r:
+            continue
+        dx, dy, dz = px - centres[i, 0], py - centres[i, 1], pz - centres[i, 2]
+        if dx * dx + dy * dy + dz * dz < r * r:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _escape(blocked, sources, source_g, offsets, step_costs, max_expansions, cell, centres, cores):
+    """Dijkstra from several sources through blocked cells until a free cell is popped.
+
+    A blocked cell may be entered only when its centre lies outside every core sphere (the
+    believed zones without the voxel margin); with no core spheres every blocked cell may be.
+    ``source_g`` are the sources' initial costs in cells. Returns (parent, exit or -1, cost,
+    expansions); sources have parent -1.
+    """
+    nx, ny, nz = blocked.shape
+    flat = blocked.ravel()
+    n = nx * ny * nz
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    closed = np.zeros(n, dtype=np.bool_)
+    heap = np.empty(n, dtype=np.int64)
+    where = np.full(n, -1, dtype=np.int64)
+    size = 0
+    for k in range(sources.shape[0]):
+        node = sources[k]
+        if source_g[k] < g[node]:
+            g[node] = source_g[k]
+            if where[node] < 0:
+                heap[size] = node
+                where[node] = size
+                size += 1
+            _sift_up(heap, where, g, g, where[node])
+    expansions = 0
+    while size > 0:
+        node, size = _pop(heap, where, g, g, size)
+        closed[node] = True
+        if not flat[node]:
+            return parent, node, g[node], expansions
+        if expansions >= max_expansions:
+            break
+        expansions += 1
+        x, y, z = node // (ny * nz), (node // nz) % ny, node % nz
+        for k in range(offsets.shape[0]):
+            cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
+            if cx < 0 or cy < 0 or cz < 0 or cx >= nx or cy >= ny or cz >= nz:
+                continue
+            nb = (cx * ny + cy) * nz + cz
+            if closed[nb]:
+                continue
+            if flat[nb] and not _outside_cores(cx, cy, cz, cell, centres, cores):
+                continue
+            cost = g[node] + step_costs[k]
+            if cost < g[nb]:
+                g[nb] = cost
+                parent[nb] = node
+                if where[nb] < 0:
+                    heap[size] = nb
+                    where[nb] = size
+                    size += 1
+                    _sift_up(heap, where, g, g, size - 1)
+                else:
+                    _sift_up(heap, where, g, g, where[nb])
+    return parent, -1, np.inf, expansions
+
+
+@numba.njit(cache=True)
+def _trace(parent, end):
     length = 1
     node = end
-    while node != start:
+    while parent[node] >= 0:
         node = parent[node]
         length += 1
     out = np.empty(length, dtype=np.int64)
@@ -193,6 +268,68 @@ def _trace(parent, start, end):
         out[k] = node
         node = parent[node]
     return out
+
+
+def _check_grid(blocked: np.ndarray) -> np.ndarray:
+    blocked = np.ascontiguousarray(blocked, dtype=np.bool_)
+    if blocked.ndim != 3:
+        raise ValueError(f"blocked must be a 3-D array, got shape {blocked.shape}")
+    return blocked
+
+
+def _flat(cell, shape: tuple[int, ...], name: str) -> int:
+    if len(cell) != 3 or any(not 0 <= c < s for c, s in zip(cell, shape)):
+        raise ValueError(f"{name} cell {tuple(cell)} is outside the grid {shape}")
+    return int(np.ravel_multi_index(tuple(int(c) for c in cell), shape))
+
+
+def escape(
+    blocked: np.ndarray,
+    sources: np.ndarray,
+    source_costs: np.ndarray,
+    *,
+    cell_m: float = 1.0,
+    centres_m: np.ndarray | None = None,
+    core_radius_m: np.ndarray | None = None,
+    max_expansions: int | None = None,
+) -> PlanResult | None:
+    """The cheapest way from any source cell out of the blocked region.
+
+    Args:
+        blocked: (nx, ny, nz) bool occupancy.
+        sources: (K, 3) candidate first cells.
+        source_costs: (K,) cost of reaching each source, in metres.
+        cell_m: cell edge length in metres.
+        centres_m, core_radius_m: optional spheres (NaN radius: ignored) whose interiors the way
+            out must not pass through: a blocked cell is entered only if its centre lies outside
+            all of them.
+        max_expansions: search budget (default: one per cell).
+
+    Returns:
+        Path from a source to the first free cell (inclusive), its cost in metres including the
+        source's cost, and ``escape_cells`` = path length - 1; or None when no way out exists.
+    """
+    blocked = _check_grid(blocked)
+    shape = blocked.shape
+    flat_sources = np.array([_flat(c, shape, "source") for c in sources], dtype=np.int64)
+    centres = np.zeros((0, 3)) if centres_m is None else np.asarray(centres_m, dtype=np.float64)
+    cores = np.zeros(0) if core_radius_m is None else np.asarray(core_radius_m, dtype=np.float64)
+    parent, exit_cell, cost, used = _escape(
+        blocked,
+        flat_sources,
+        np.asarray(source_costs, dtype=np.float64) / cell_m,
+        _OFFSETS,
+        _STEP_COSTS,
+        blocked.size if max_expansions is None else int(max_expansions),
+        float(cell_m),
+        np.ascontiguousarray(centres.reshape(-1, 3)),
+        np.ascontiguousarray(cores),
+    )
+    if exit_cell < 0:
+        return None
+    leg = _trace(parent, exit_cell)
+    path = np.stack(np.unravel_index(leg, shape), axis=1).astype(np.int64)
+    return PlanResult(path=path, cost=cost * cell_m, expansions=used, escape_cells=len(leg) - 1)
 
 
 def astar(
@@ -208,7 +345,7 @@ def astar(
     Args:
         blocked: (nx, ny, nz) bool, True where a cell may not be entered.
         start: start cell; if it is blocked the path first leaves the blocked region by the
-            cheapest way out.
+            cheapest way out (see ``escape``).
         goal: goal cell; a blocked goal cannot be reached.
         cell_m: cell edge length; scales ``cost`` only.
         max_expansions: search budget in expanded cells (default: one per cell, which never
@@ -217,42 +354,23 @@ def astar(
     Returns:
         The path and its cost, or None when the goal is unreachable within the budget.
     """
-    blocked = np.ascontiguousarray(blocked, dtype=np.bool_)
-    if blocked.ndim != 3:
-        raise ValueError(f"blocked must be a 3-D array, got shape {blocked.shape}")
+    blocked = _check_grid(blocked)
     shape = blocked.shape
-    for name, cell in (("start", start), ("goal", goal)):
-        if len(cell) != 3 or any(not 0 <= c < s for c, s in zip(cell, shape)):
-            raise ValueError(f"{name} cell {cell} is outside the grid {shape}")
-    budget = blocked.size if max_expansions is None else int(max_expansions)
-    s = int(np.ravel_multi_index(start, shape))
-    t = int(np.ravel_multi_index(goal, shape))
+    s = _flat(start, shape, "start")
+    t = _flat(goal, shape, "goal")
     if blocked.flat[t]:
         return None
-    pieces, cost, expansions, escape_cells = [], 0.0, 0, 0
+    budget = blocked.size if max_expansions is None else int(max_expansions)
+    lead = None
     if blocked.flat[s]:
-        parent, exit_cell, exit_cost, used = _search(
-            blocked, s, t, _OFFSETS, _STEP_COSTS, budget, True
-        )
-        expansions += used
-        if exit_cell < 0:
+        lead = escape(blocked, np.array([start]), np.zeros(1), cell_m=cell_m, max_expansions=budget)
+        if lead is None:
             return None
-        leg = _trace(parent, s, exit_cell)
-        pieces.append(leg[:-1])
-        escape_cells = len(leg) - 1
-        cost += exit_cost
-        budget -= used
-        s = exit_cell
-    parent, end, leg_cost, used = _search(blocked, s, t, _OFFSETS, _STEP_COSTS, budget, False)
-    expansions += used
+        budget -= lead.expansions
+        s = int(np.ravel_multi_index(tuple(lead.path[-1]), shape))
+    parent, end, leg_cost, used = _search(blocked, s, t, _OFFSETS, _STEP_COSTS, budget)
     if end < 0:
         return None
-    pieces.append(_trace(parent, s, t))
-    flat_path = np.concatenate(pieces)
-    path = np.stack(np.unravel_index(flat_path, shape), axis=1).astype(np.int64)
-    return PlanResult(
-        path=path,
-        cost=(cost + leg_cost) * cell_m,
-        expansions=expansions,
-        escape_cells=escape_cells,
-    )
+    leg = np.stack(np.unravel_index(_trace(parent, t), shape), axis=1).astype(np.int64)
+    rest = PlanResult(path=leg, cost=leg_cost * cell_m, expansions=used)
+    return rest if lead is None else lead.followed_by(rest)

@@ -1,0 +1,27 @@
+import numpy as np
+import pytest
+
+from navsim.config import Scenario, WorldConfig
+from navsim.world import BG, ID, OOD, World
+
+
+@pytest.fixture
+def scenario() -> Scenario:
+    return Scenario()
+
+
+def make_world(objects, config: WorldConfig | None = None, zones=None) -> World:
+    """A hand-built world from (centre, radius, class) triples; zones default to the paper's."""
+    config = config or WorldConfig()
+    paper_zone = {ID: 3.0, OOD: 12.0, BG: np.nan}
+    centres = np.array([o[0] for o in objects], dtype=float).reshape(-1, 3)
+    radii = np.array([o[1] for o in objects], dtype=float)
+    classes = np.array([o[2] for o in objects], dtype=np.int8)
+    zone_values = zones if zones is not None else [paper_zone[int(c)] for c in classes]
+    return World(
+        config=config,
+        centres_m=centres,
+        radii_m=radii,
+        classes=classes,
+        zones_m=np.array(zone_values, dtype=float),
+    )

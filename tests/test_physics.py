@@ -1,0 +1,56 @@
+import numpy as np
+import pytest
+
+from conftest import make_world
+from navsim.config import DroneConfig
+from navsim.physics import Physics
+from navsim.world import BG, ID, OOD
+
+
+def test_constant_acceleration_gives_half_a_t_squared():
+    drone = DroneConfig()
+    physics = Physics(make_world([]), drone)
+    p0 = np.array([10.0, 20.0, 5.0])
+    v0 = np.array([0.5, -1.0, 0.0])
+    physics.reset(p0, v0)
+    accel = np.array([1.2, -0.7, 0.4])
+    for step in range(1, 26):
+        record = physics.step(accel)
+        for k, (p, v) in enumerate(zip(record.positions_m, record.velocities_mps)):
+            t = (step - 1) * drone.dt_s + (k + 1) * drone.physics_timestep_s
+            np.testing.assert_allclose(p, p0 + v0 * t + 0.5 * accel * t**2, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(v, v0 + accel * t, rtol=0, atol=1e-9)
+    assert physics.time_s == pytest.approx(25 * drone.dt_s)
+
+
+def test_timestep_must_divide_control_step():
+    with pytest.raises(ValueError, match="divide"):
+        DroneConfig(physics_timestep_s=0.03)
+    assert DroneConfig(physics_timestep_s=0.05).substeps == 4
+
+
+def _fly_straight_into(cls):
+    world = make_world([((10.0, 40.0, 12.0), 1.0, cls)])
+    physics = Physics(world, DroneConfig())
+    physics.reset(np.array([2.0, 40.0, 12.0]), np.array([2.0, 0.0, 0.0]))
+    for _ in range(40):
+        record = physics.step(np.zeros(3))
+        if record.contact_substep >= 0:
+            return record, physics
+    return record, physics
+
+
+@pytest.mark.parametrize("cls", [ID, OOD])
+def test_flying_into_a_physical_object_is_a_mujoco_contact(cls):
+    record, _ = _fly_straight_into(cls)
+    assert record.contact_object == 0
+    # the first sub-step whose read-back position overlaps (centre distance < 1 + 0.25 m)
+    x = record.positions_m[-1, 0]
+    assert 10.0 - 1.25 <= x < 10.0 - 1.25 + 2.0 * 0.02
+    assert record.positions_m[-2, 0] < 10.0 - 1.25
+
+
+def test_background_objects_do_not_collide():
+    record, physics = _fly_straight_into(BG)
+    assert record.contact_substep == -1
+    assert physics.position_m[0] > 12.0

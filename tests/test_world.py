@@ -1,0 +1,66 @@
+import numpy as np
+import pytest
+
+from navsim.config import ScoringConfig, WorldConfig
+from navsim.world import BG, ID, OOD, class_counts, generate_world
+
+
+@pytest.mark.parametrize(
+    ("n", "expected"),
+    [(0, (0, 0, 0)), (1, (1, 0, 0)), (2, (1, 1, 0)), (3, (1, 1, 1)), (7, (3, 2, 2)), (60, (20, 20, 20))],
+)
+def test_equal_parts_with_remainder_to_id_then_ood(n, expected):
+    assert class_counts(n) == expected
+    world = generate_world(WorldConfig(), ScoringConfig(), n, seed=0)
+    assert tuple(int((world.classes == c).sum()) for c in (ID, OOD, BG)) == expected
+
+
+def test_objects_lie_in_the_volume_with_radii_in_range():
+    config = WorldConfig()
+    world = generate_world(config, ScoringConfig(), 240, seed=5)
+    assert np.all(world.centres_m >= 0) and np.all(world.centres_m <= np.array(config.size_m))
+    assert np.all((world.radii_m >= 0.5) & (world.radii_m <= 1.5))
+    np.testing.assert_array_equal(world.physical, world.classes != BG)
+
+
+def test_start_and_goal_lie_outside_every_true_zone():
+    config, scoring = WorldConfig(), ScoringConfig()
+    for seed in range(30):
+        world = generate_world(config, scoring, 120, seed)
+        for point in (config.start_m, config.goal_m):
+            surface = np.linalg.norm(world.centres_m - np.array(point), axis=1) - world.radii_m
+            zoned = ~np.isnan(world.zones_m)
+            assert np.all(surface[zoned] >= world.zones_m[zoned])
+
+
+def test_centres_are_uniform_in_the_volume():
+    from scipy import stats
+
+    config = WorldConfig()
+    world = generate_world(config, ScoringConfig(zone_ood_m=0.0, zone_id_m=0.0), 3000, seed=1)
+    for axis, size in enumerate(config.size_m):
+        assert stats.kstest(world.centres_m[:, axis] / size, "uniform").pvalue > 1e-3
+
+
+def test_same_inputs_same_world_whatever_ran_before():
+    config, scoring = WorldConfig(), ScoringConfig()
+    first = generate_world(config, scoring, 60, seed=3)
+    generate_world(config, scoring, 90, seed=4)
+    np.random.default_rng(0).random(100)
+    again = generate_world(config, scoring, 60, seed=3)
+    np.testing.assert_array_equal(first.centres_m, again.centres_m)
+    np.testing.assert_array_equal(first.radii_m, again.radii_m)
+    np.testing.assert_array_equal(first.classes, again.classes)
+
+
+def test_different_seeds_give_different_worlds():
+    config, scoring = WorldConfig(), ScoringConfig()
+    worlds = [generate_world(config, scoring, 30, seed) for seed in range(10)]
+    for i in range(len(worlds)):
+        for j in range(i + 1, len(worlds)):
+            assert not np.allclose(worlds[i].centres_m, worlds[j].centres_m)
+
+
+def test_negative_object_count_is_rejected():
+    with pytest.raises(ValueError, match=">= 0"):
+        generate_world(WorldConfig(), ScoringConfig(), -1, seed=0)
