@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from navsim.planner.astar import PlanResult, astar, escape
+from navsim.planner.search import PlanResult, astar, escape
 from navsim.planner.grid import Occupancy
 from navsim.planner.shorten import segment_clearance, shorten_path
 

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from navsim.planner.astar import astar
+from navsim.planner.search import astar
 
 R2, R3 = math.sqrt(2), math.sqrt(3)
 

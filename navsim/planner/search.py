@@ -80,105 +80,121 @@ def _octile(x: int, y: int, z: int, gx: int, gy: int, gz: int) -> float:
 
 
 @numba.njit(cache=True, inline="always")
-def _before(f, g, a, b) -> bool:
-    if f[a] != f[b]:
-        return f[a] < f[b]
-    if g[a] != g[b]:
-        return g[a] > g[b]
-    return a < b
+def _before(f1, g1, n1, f2, g2, n2) -> bool:
+    """Heap order: lower f, then larger g (deeper), then lower cell index."""
+    if f1 != f2:
+        return f1 < f2
+    if g1 != g2:
+        return g1 > g2
+    return n1 < n2
 
 
-@numba.njit(cache=True)
-def _sift_up(heap, where, f, g, k):
-    node = heap[k]
+@numba.njit(cache=True, inline="always")
+def _sift_up(hf, hg, hn, where, k, f, g, node):
+    """Place (f, g, node) at heap slot k or above; keys live in the heap for locality."""
     while k > 0:
-        parent = (k - 1) >> 1
-        other = heap[parent]
-        if not _before(f, g, node, other):
+        up = (k - 1) >> 1
+        if not _before(f, g, node, hf[up], hg[up], hn[up]):
             break
-        heap[k] = other
-        where[other] = k
-        k = parent
-    heap[k] = node
+        hf[k], hg[k], hn[k] = hf[up], hg[up], hn[up]
+        where[hn[k]] = k
+        k = up
+    hf[k], hg[k], hn[k] = f, g, node
     where[node] = k
 
 
-@numba.njit(cache=True)
-def _pop(heap, where, f, g, size):
-    top = heap[0]
-    where[top] = -1
+@numba.njit(cache=True, inline="always")
+def _pop(hf, hg, hn, where, size):
+    """Remove the root of a heap of ``size`` entries; returns (node, g, new size)."""
+    node, g_node = hn[0], hg[0]
+    where[node] = -1
     size -= 1
     if size > 0:
-        node = heap[size]
+        f, g, last = hf[size], hg[size], hn[size]
         k = 0
         while True:
             child = 2 * k + 1
             if child >= size:
                 break
-            if child + 1 < size and _before(f, g, heap[child + 1], heap[child]):
-                child += 1
-            if not _before(f, g, heap[child], node):
+            right = child + 1
+            if right < size and _before(
+                hf[right], hg[right], hn[right], hf[child], hg[child], hn[child]
+            ):
+                child = right
+            if not _before(hf[child], hg[child], hn[child], f, g, last):
                 break
-            heap[k] = heap[child]
-            where[heap[k]] = k
+            hf[k], hg[k], hn[k] = hf[child], hg[child], hn[child]
+            where[hn[k]] = k
             k = child
-        heap[k] = node
-        where[node] = k
-    return top, size
+        hf[k], hg[k], hn[k] = f, g, last
+        where[last] = k
+    return node, g_node, size
+
+
+@numba.njit(cache=True, inline="always")
+def _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, node, cost, key, came_from):
+    """Offer ``node`` the cost ``cost`` (heap key ``key``); push or decrease. Returns size."""
+    if seen[node] != call:
+        seen[node] = call
+        ws_g[node] = cost
+        parent[node] = came_from
+        _sift_up(hf, hg, hn, where, size, key, cost, node)
+        return size + 1
+    if cost < ws_g[node] and where[node] >= 0:
+        ws_g[node] = cost
+        parent[node] = came_from
+        _sift_up(hf, hg, hn, where, where[node], key, cost, node)
+    return size
+
+
+@numba.njit(cache=True, inline="always")
+def _neighbour(x, y, z, k, offsets, nx, ny, nz, interior, node, deltas):
+    """Flat index of neighbour k of cell (x, y, z), or -1 outside the grid."""
+    if not interior:
+        cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
+        if cx < 0 or cy < 0 or cz < 0 or cx >= nx or cy >= ny or cz >= nz:
+            return -1
+    return node + deltas[k]
 
 
 @numba.njit(cache=True)
-def _search(blocked, start, goal, offsets, step_costs, max_expansions):
+def _search(blocked, start, goal, offsets, step_costs, max_expansions, ws_g, parent, seen,
+            closed, where, hf, hg, hn, call):  # fmt: skip
     """A* over flat cell indices from ``start`` to ``goal`` through free cells.
 
-    Returns (parent array, goal or -1, cost in cells, expansions).
+    The workspace arrays are reused across calls: an entry is valid only where ``seen`` (or
+    ``closed``) equals ``call``, so a call costs nothing to reset. The heap is indexed (each
+    cell at most once, decrease-key on improvement). Returns (goal or -1, cost in cells,
+    expansions).
     """
     nx, ny, nz = blocked.shape
     flat = blocked.ravel()
-    n = nx * ny * nz
-    g = np.full(n, np.inf)
-    f = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
-    closed = np.zeros(n, dtype=np.bool_)
-    heap = np.empty(n, dtype=np.int64)
-    where = np.full(n, -1, dtype=np.int64)
+    deltas = (offsets[:, 0] * ny + offsets[:, 1]) * nz + offsets[:, 2]
     gx, gy, gz = goal // (ny * nz), (goal // nz) % ny, goal % nz
     sx, sy, sz = start // (ny * nz), (start // nz) % ny, start % nz
-    g[start] = 0.0
-    f[start] = _octile(sx, sy, sz, gx, gy, gz)
-    heap[0] = start
-    where[start] = 0
-    size = 1
+    size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, 0, start, 0.0,
+                  _octile(sx, sy, sz, gx, gy, gz), -1)  # fmt: skip
     expansions = 0
     while size > 0:
-        node, size = _pop(heap, where, f, g, size)
-        closed[node] = True
+        node, g_node, size = _pop(hf, hg, hn, where, size)
+        closed[node] = call
         if node == goal:
-            return parent, node, g[node], expansions
+            return node, g_node, expansions
         if expansions >= max_expansions:
             break
         expansions += 1
         x, y, z = node // (ny * nz), (node // nz) % ny, node % nz
+        interior = 0 < x < nx - 1 and 0 < y < ny - 1 and 0 < z < nz - 1
         for k in range(offsets.shape[0]):
-            cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
-            if cx < 0 or cy < 0 or cz < 0 or cx >= nx or cy >= ny or cz >= nz:
+            nb = _neighbour(x, y, z, k, offsets, nx, ny, nz, interior, node, deltas)
+            if nb < 0 or flat[nb] or closed[nb] == call:
                 continue
-            nb = (cx * ny + cy) * nz + cz
-            if closed[nb] or flat[nb]:
-                continue
-            cost = g[node] + step_costs[k]
-            if cost < g[nb]:
-                g[nb] = cost
-                parent[nb] = node
-                f[nb] = cost + _octile(cx, cy, cz, gx, gy, gz)
-                if where[nb] < 0:
-                    heap[size] = nb
-                    where[nb] = size
-                    size += 1
-                    _sift_up(heap, where, f, g, size - 1)
-                else:
-                    _sift_up(heap, where, f, g, where[nb])
-    return parent, -1, np.inf, expansions
+            cost = g_node + step_costs[k]
+            if seen[nb] != call or cost < ws_g[nb]:
+                h = _octile(x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2], gx, gy, gz)
+                size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, nb, cost,
+                              cost + h, node)  # fmt: skip
+    return -1, np.inf, expansions
 
 
 @numba.njit(cache=True)
@@ -196,63 +212,44 @@ def _outside_cores(x, y, z, cell, centres, cores):
 
 
 @numba.njit(cache=True)
-def _escape(blocked, sources, source_g, offsets, step_costs, max_expansions, cell, centres, cores):
+def _escape(blocked, sources, source_g, offsets, step_costs, max_expansions, cell, centres,
+            cores, ws_g, parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
     """Dijkstra from several sources through blocked cells until a free cell is popped.
 
     A blocked cell may be entered only when its centre lies outside every core sphere (the
     believed zones without the voxel margin); with no core spheres every blocked cell may be.
-    ``source_g`` are the sources' initial costs in cells. Returns (parent, exit or -1, cost,
+    ``source_g`` are the sources' initial costs in cells. Returns (exit or -1, cost in cells,
     expansions); sources have parent -1.
     """
     nx, ny, nz = blocked.shape
     flat = blocked.ravel()
-    n = nx * ny * nz
-    g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
-    closed = np.zeros(n, dtype=np.bool_)
-    heap = np.empty(n, dtype=np.int64)
-    where = np.full(n, -1, dtype=np.int64)
+    deltas = (offsets[:, 0] * ny + offsets[:, 1]) * nz + offsets[:, 2]
     size = 0
     for k in range(sources.shape[0]):
-        node = sources[k]
-        if source_g[k] < g[node]:
-            g[node] = source_g[k]
-            if where[node] < 0:
-                heap[size] = node
-                where[node] = size
-                size += 1
-            _sift_up(heap, where, g, g, where[node])
+        size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, sources[k],
+                      source_g[k], source_g[k], -1)  # fmt: skip
     expansions = 0
     while size > 0:
-        node, size = _pop(heap, where, g, g, size)
-        closed[node] = True
+        node, g_node, size = _pop(hf, hg, hn, where, size)
+        closed[node] = call
         if not flat[node]:
-            return parent, node, g[node], expansions
+            return node, g_node, expansions
         if expansions >= max_expansions:
             break
         expansions += 1
         x, y, z = node // (ny * nz), (node // nz) % ny, node % nz
+        interior = 0 < x < nx - 1 and 0 < y < ny - 1 and 0 < z < nz - 1
         for k in range(offsets.shape[0]):
+            nb = _neighbour(x, y, z, k, offsets, nx, ny, nz, interior, node, deltas)
+            if nb < 0 or closed[nb] == call:
+                continue
             cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
-            if cx < 0 or cy < 0 or cz < 0 or cx >= nx or cy >= ny or cz >= nz:
-                continue
-            nb = (cx * ny + cy) * nz + cz
-            if closed[nb]:
-                continue
             if flat[nb] and not _outside_cores(cx, cy, cz, cell, centres, cores):
                 continue
-            cost = g[node] + step_costs[k]
-            if cost < g[nb]:
-                g[nb] = cost
-                parent[nb] = node
-                if where[nb] < 0:
-                    heap[size] = nb
-                    where[nb] = size
-                    size += 1
-                    _sift_up(heap, where, g, g, size - 1)
-                else:
-                    _sift_up(heap, where, g, g, where[nb])
-    return parent, -1, np.inf, expansions
+            cost = g_node + step_costs[k]
+            size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, nb, cost, cost,
+                          node)  # fmt: skip
+    return -1, np.inf, expansions
 
 
 @numba.njit(cache=True)
@@ -268,6 +265,42 @@ def _trace(parent, end):
         out[k] = node
         node = parent[node]
     return out
+
+
+class _Workspace:
+    """Search arrays for one grid size, allocated once per process and reused by every call.
+
+    ``call`` stamps which entries belong to the current search, so a call costs nothing to
+    reset. The indexed heap holds each cell at most once.
+    """
+
+    def __init__(self, n_cells: int) -> None:
+        self.g = np.empty(n_cells)
+        self.parent = np.empty(n_cells, dtype=np.int64)
+        self.seen = np.zeros(n_cells, dtype=np.int64)
+        self.closed = np.zeros(n_cells, dtype=np.int64)
+        self.where = np.empty(n_cells, dtype=np.int64)
+        self.hf = np.empty(n_cells)
+        self.hg = np.empty(n_cells)
+        self.hn = np.empty(n_cells, dtype=np.int64)
+        self.call = 0
+
+    def next_call(self) -> int:
+        self.call += 1
+        return self.call
+
+    def arrays(self) -> tuple:
+        return self.g, self.parent, self.seen, self.closed, self.where, self.hf, self.hg, self.hn
+
+
+_WORKSPACES: dict[int, _Workspace] = {}
+
+
+def _workspace(n_cells: int) -> _Workspace:
+    ws = _WORKSPACES.get(n_cells)
+    if ws is None:
+        ws = _WORKSPACES[n_cells] = _Workspace(n_cells)
+    return ws
 
 
 def _check_grid(blocked: np.ndarray) -> np.ndarray:
@@ -314,7 +347,8 @@ def escape(
     flat_sources = np.array([_flat(c, shape, "source") for c in sources], dtype=np.int64)
     centres = np.zeros((0, 3)) if centres_m is None else np.asarray(centres_m, dtype=np.float64)
     cores = np.zeros(0) if core_radius_m is None else np.asarray(core_radius_m, dtype=np.float64)
-    parent, exit_cell, cost, used = _escape(
+    ws = _workspace(blocked.size)
+    exit_cell, cost, used = _escape(
         blocked,
         flat_sources,
         np.asarray(source_costs, dtype=np.float64) / cell_m,
@@ -324,10 +358,12 @@ def escape(
         float(cell_m),
         np.ascontiguousarray(centres.reshape(-1, 3)),
         np.ascontiguousarray(cores),
+        *ws.arrays(),
+        ws.next_call(),
     )
     if exit_cell < 0:
         return None
-    leg = _trace(parent, exit_cell)
+    leg = _trace(ws.parent, exit_cell)
     path = np.stack(np.unravel_index(leg, shape), axis=1).astype(np.int64)
     return PlanResult(path=path, cost=cost * cell_m, expansions=used, escape_cells=len(leg) - 1)
 
@@ -368,9 +404,12 @@ def astar(
             return None
         budget -= lead.expansions
         s = int(np.ravel_multi_index(tuple(lead.path[-1]), shape))
-    parent, end, leg_cost, used = _search(blocked, s, t, _OFFSETS, _STEP_COSTS, budget)
+    ws = _workspace(blocked.size)
+    end, leg_cost, used = _search(
+        blocked, s, t, _OFFSETS, _STEP_COSTS, budget, *ws.arrays(), ws.next_call()
+    )
     if end < 0:
         return None
-    leg = np.stack(np.unravel_index(_trace(parent, t), shape), axis=1).astype(np.int64)
+    leg = np.stack(np.unravel_index(_trace(ws.parent, t), shape), axis=1).astype(np.int64)
     rest = PlanResult(path=leg, cost=leg_cost * cell_m, expansions=used)
     return rest if lead is None else lead.followed_by(rest)
