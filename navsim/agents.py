@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from navsim.perception.model import BUILTIN_MODELS, PerceptionModel
+from navsim.perception.library import UnknownModelError, resolve_model
+from navsim.perception.model import PerceptionModel
 
 
 @dataclass(frozen=True)
@@ -16,13 +17,21 @@ class Agent:
 
 
 def resolve_agent(name: str) -> Agent:
-    """The built-in agent called ``name``.
+    """The agent seeing through the perception model ``name``: a model name or a ``.toml`` path.
+
+    Names are the shipped models (``scenarios/perception``), the built-in ``oracle`` and the
+    user models (``navsim.perception.library``). The agent is named after the model, so a file
+    and its copy under another path fly identical episodes.
 
     Raises:
-        ValueError: for an unknown name, listing the known ones.
+        ValueError: for an unknown name, listing the known ones; ``ModelFileError`` (a
+            ValueError) for a file that is missing or invalid, one line per problem.
     """
-    factory = BUILTIN_MODELS.get(name)
-    if factory is None:
-        known = ", ".join(sorted(BUILTIN_MODELS))
-        raise ValueError(f"unknown agent {name!r} (known: {known})")
-    return Agent(name=name, model=factory())
+    try:
+        model = resolve_model(name)
+    except UnknownModelError as exc:
+        known = ", ".join(exc.known)
+        raise ValueError(
+            f"unknown agent {name!r} (known: {known}; or a path to a .toml model file)"
+        ) from None
+    return Agent(name=model.name, model=model)

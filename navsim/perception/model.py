@@ -20,6 +20,12 @@ TWO_CLASS_POLICY_M: dict[str, float | None] = {"object": 12.0, "none": None}
 
 ROW_SUM_TOLERANCE = 1e-9
 
+SAMPLING_RULES: tuple[str, ...] = ("fixed", "dirichlet")
+"""How an episode gets its matrix: the point estimate, or a draw from the counts' posterior."""
+
+DEFAULT_DIRICHLET_PRIOR = 1.0
+"""Concentration added to every count of a row: 1 is the uniform prior over the row simplex."""
+
 
 @dataclass(frozen=True, eq=False)
 class PerceptionModel:
@@ -33,7 +39,11 @@ class PerceptionModel:
             where the label is traversable (the planner ignores the object).
         description: one line on what the model is.
         provenance: where the numbers come from (a citation with its table, or "assumption: ...").
-        counts: optional (3, L) raw counts the matrix was estimated from.
+        counts: optional (3, L) raw counts (detections) the matrix was estimated from.
+        sample: "fixed" (every episode uses ``matrix``) or "dirichlet" (each episode draws
+            every row from Dirichlet(counts + prior); needs ``counts``).
+        prior: the Dirichlet concentration added to every count, > 0; read only when
+            ``sample == "dirichlet"``.
     """
 
     name: str
@@ -43,6 +53,8 @@ class PerceptionModel:
     description: str = ""
     provenance: str = ""
     counts: np.ndarray | None = field(default=None, repr=False)
+    sample: str = "fixed"
+    prior: float = DEFAULT_DIRICHLET_PRIOR
 
     def __post_init__(self) -> None:
         matrix = np.array(self.matrix, dtype=float)
@@ -61,12 +73,31 @@ class PerceptionModel:
             raise ValueError(f"model {self.name!r}: rows must sum to 1, got {sums.tolist()}")
         if len(self.clearance_m) != n_labels:
             raise ValueError(f"model {self.name!r}: one clearance per label is needed")
-        for label, clearance in zip(self.labels, self.clearance_m):
+        for label, clearance in zip(self.labels, self.clearance_m, strict=True):
             if clearance is not None and not (math.isfinite(clearance) and clearance >= 0):
                 raise ValueError(
                     f"model {self.name!r}: clearance of {label!r} must be >= 0 metres or "
                     f"traversable, got {clearance}"
                 )
+        if self.sample not in SAMPLING_RULES:
+            raise ValueError(
+                f"model {self.name!r}: sample must be one of {SAMPLING_RULES}, got {self.sample!r}"
+            )
+        if not (math.isfinite(self.prior) and self.prior > 0):
+            raise ValueError(f"model {self.name!r}: prior must be > 0, got {self.prior}")
+        if self.counts is not None:
+            counts = np.array(self.counts, dtype=float)
+            if counts.shape != matrix.shape:
+                raise ValueError(
+                    f"model {self.name!r}: counts must have the matrix's shape {matrix.shape}, "
+                    f"got {counts.shape}"
+                )
+            if not np.all(np.isfinite(counts)) or np.any(counts < 0):
+                raise ValueError(f"model {self.name!r}: counts must be finite and >= 0")
+            counts.setflags(write=False)
+            object.__setattr__(self, "counts", counts)
+        elif self.sample == "dirichlet":
+            raise ValueError(f"model {self.name!r}: sample = 'dirichlet' needs counts")
         matrix.setflags(write=False)
         object.__setattr__(self, "matrix", matrix)
 
@@ -81,7 +112,14 @@ class PerceptionModel:
 
 
 def three_way(
-    name: str, matrix: np.ndarray, *, description: str = "", provenance: str = ""
+    name: str,
+    matrix: np.ndarray,
+    *,
+    description: str = "",
+    provenance: str = "",
+    counts: np.ndarray | None = None,
+    sample: str = "fixed",
+    prior: float = DEFAULT_DIRICHLET_PRIOR,
 ) -> PerceptionModel:
     """A three-way (id/ood/bg) model under the paper's policy."""
     return PerceptionModel(
@@ -91,11 +129,21 @@ def three_way(
         clearance_m=tuple(THREE_WAY_POLICY_M[label] for label in THREE_WAY_LABELS),
         description=description,
         provenance=provenance,
+        counts=counts,
+        sample=sample,
+        prior=prior,
     )
 
 
 def two_class(
-    name: str, matrix: np.ndarray, *, description: str = "", provenance: str = ""
+    name: str,
+    matrix: np.ndarray,
+    *,
+    description: str = "",
+    provenance: str = "",
+    counts: np.ndarray | None = None,
+    sample: str = "fixed",
+    prior: float = DEFAULT_DIRICHLET_PRIOR,
 ) -> PerceptionModel:
     """A two-class (object/none) model under the paper's class-agnostic 12 m policy."""
     return PerceptionModel(
@@ -105,6 +153,9 @@ def two_class(
         clearance_m=tuple(TWO_CLASS_POLICY_M[label] for label in TWO_CLASS_LABELS),
         description=description,
         provenance=provenance,
+        counts=counts,
+        sample=sample,
+        prior=prior,
     )
 
 
@@ -125,8 +176,61 @@ BUILTIN_MODELS = {"oracle": oracle}
 def episode_matrix(model: PerceptionModel, rng: np.random.Generator) -> np.ndarray:
     """The confusion matrix one episode samples labels from.
 
-    A fixed model returns its matrix; ``rng`` is the episode's own stream, reserved for models
-    whose matrix is itself uncertain.
+    A fixed model returns its matrix and leaves ``rng`` untouched. A ``"dirichlet"`` model draws
+    each row, in true-class order, from Dirichlet(counts + prior), the posterior of a
+    multinomial row under a symmetric Dirichlet(prior) prior; its mean is
+    (counts + prior) / (row total + L * prior) and its spread shrinks as the counts grow, so a
+    sweep shows how much of an outcome difference comes from too few labelled detections.
+
+    Args:
+        model: the agent's perception model.
+        rng: the episode's own stream (``navsim.seeding.episode_rng``).
+
+    Returns:
+        (3, L) row-stochastic matrix, read-only.
     """
-    del rng
-    return model.matrix
+    if model.sample == "fixed":
+        return model.matrix
+    matrix = np.vstack([rng.dirichlet(row + model.prior) for row in model.counts])
+    matrix /= matrix.sum(axis=1, keepdims=True)
+    matrix.setflags(write=False)
+    return matrix
+
+
+CORRECT_LABEL: dict[tuple[str, ...], dict[str, str]] = {
+    THREE_WAY_LABELS: {"id": "id", "ood": "ood", "bg": "bg"},
+    TWO_CLASS_LABELS: {"id": "object", "ood": "object", "bg": "none"},
+}
+"""Per label set, the label a perfect detector gives each true class."""
+
+
+def _correct_columns(model: PerceptionModel) -> list[int]:
+    for labels, correct in CORRECT_LABEL.items():
+        if set(model.labels) == set(labels):
+            return [model.labels.index(correct[c]) for c in TRUE_CLASSES]
+    raise ValueError(f"model {model.name!r}: no correct label is defined for {model.labels}")
+
+
+def class_recall(model: PerceptionModel) -> np.ndarray:
+    """(3,) per true class, the probability of its correct label (two-class: id, ood -> object)."""
+    columns = _correct_columns(model)
+    return np.array([model.matrix[i, j] for i, j in enumerate(columns)])
+
+
+def macro_f1(model: PerceptionModel) -> float:
+    """Macro-F1 over the labels when the true classes occur in equal shares.
+
+    A published macro-F1 is computed over its benchmark's class shares and differs from this
+    one; with equal shares the number depends on the matrix alone. For a two-class model the
+    true classes are grouped by their correct label (id and ood are both "object").
+    """
+    columns = _correct_columns(model)
+    joint = model.matrix / len(TRUE_CLASSES)
+    scores = []
+    for j in range(len(model.labels)):
+        truly = [i for i, c in enumerate(columns) if c == j]
+        hits = joint[truly, j].sum()
+        precision = hits / joint[:, j].sum() if joint[:, j].sum() > 0 else 0.0
+        recall = hits / joint[truly].sum()
+        scores.append(0.0 if hits == 0 else 2 * precision * recall / (precision + recall))
+    return float(np.mean(scores))

@@ -1,10 +1,9 @@
 import math
 
 import numpy as np
-import pytest
+from conftest import make_world
 from scipy import stats
 
-from conftest import make_world
 from navsim.config import PerceptionConfig
 from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.world import BG, ID, OOD
@@ -12,7 +11,8 @@ from navsim.world import BG, ID, OOD
 NOISY = np.array([[0.6, 0.3, 0.1], [0.2, 0.5, 0.3], [0.25, 0.25, 0.5]])
 
 
-def one_object_sampler(config=PerceptionConfig(), matrix=NOISY, seed=0):
+def one_object_sampler(config=None, matrix=NOISY, seed=0):
+    config = config or PerceptionConfig()
     world = make_world([((0.0, 0.0, 0.0), 1.0, OOD)])
     return LabelSampler(world, matrix, config, seed=seed, agent="test")
 
@@ -84,7 +84,9 @@ def test_changed_lists_only_objects_whose_label_changed():
 def _first_labels(matrix, n_per_class, seed):
     rng = np.random.default_rng(seed)
     objects = [
-        (tuple(rng.uniform(-10, 10, 3)), 1.0, cls) for cls in (ID, OOD, BG) for _ in range(n_per_class)
+        (tuple(rng.uniform(-10, 10, 3)), 1.0, cls)
+        for cls in (ID, OOD, BG)
+        for _ in range(n_per_class)
     ]
     world = make_world(objects)
     sampler = LabelSampler(world, matrix, PerceptionConfig(), seed=seed, agent="chi2")
