@@ -21,8 +21,8 @@ import numpy as np
 from navsim.agents import resolve_agent
 from navsim.config import Scenario
 from navsim.episode import run_episode
-from navsim.planner.search import astar
 from navsim.planner.grid import Occupancy, VoxelGrid
+from navsim.planner.search import astar
 from navsim.world import generate_world
 
 OFFSETS = [
@@ -110,8 +110,9 @@ def main() -> None:
             if result is not None:
                 assert abs(result.cost - reference) < 1e-9
                 found += 1
-            fast.append(time_call(lambda: astar(blocked, start, goal), 5))
-            slow.append(time_call(lambda: heapq_astar(blocked, start, goal), 1))
+            problem = (blocked, start, goal)
+            fast.append(time_call(lambda p=problem: astar(*p), 5))
+            slow.append(time_call(lambda p=problem: heapq_astar(*p), 1))
         f, s = statistics.median(fast) * 1e3, statistics.median(slow) * 1e3
         print(f"{n:>5} {args.maps:>5} {found:>6} {f:>10.3f} {s:>10.2f} {s / f:>6.0f}x")
 

@@ -20,6 +20,9 @@ from navsim.config import DroneConfig, PlannerConfig
 BRAKE_FRACTION = 0.8
 """Share of max_accel the speed profile plans to brake with; the rest is left for steering."""
 
+CAREFUL_LOOKAHEAD_M = 0.5
+"""Carrot distance on a way out of a blocked region: short, so corners are barely cut."""
+
 _SPEED_GUARD = 1.0 - 1e-12
 """Keeps commanded speeds a hair below the limit so rounding cannot push |v| over it."""
 
@@ -63,9 +66,16 @@ class PathTracker:
         self.gain = min(1.0, planner.speed_gain)
         self._waypoints = np.zeros((0, 3))
         self._segment = 0
+        self._careful = 0
 
-    def set_path(self, waypoints_m: np.ndarray) -> None:
-        """Start tracking a new chain (at least two waypoints, ending at the goal)."""
+    def set_path(self, waypoints_m: np.ndarray, *, careful_segments: int = 0) -> None:
+        """Start tracking a new chain (at least two waypoints, ending at the goal).
+
+        The first ``careful_segments`` segments (a way out of a blocked region, which may pass
+        close to a believed zone) are flown at no more than the corner speed with a short
+        lookahead, so the drone follows them closely.
+        """
+        self._careful = int(careful_segments)
         self._waypoints = np.asarray(waypoints_m, dtype=float)
         self._lengths = np.linalg.norm(np.diff(self._waypoints, axis=0), axis=1)
         self._remaining_after = np.concatenate([np.cumsum(self._lengths[::-1])[::-1][1:], [0.0]])
@@ -78,6 +88,7 @@ class PathTracker:
 
     def command(self, position_m: np.ndarray, velocity_mps: np.ndarray) -> np.ndarray:
         """The acceleration (m/s^2) to hold over the next control step."""
+        careful = self._segment < self._careful
         accel, self._segment = _track(
             np.asarray(position_m, dtype=np.float64),
             np.asarray(velocity_mps, dtype=np.float64),
@@ -86,8 +97,8 @@ class PathTracker:
             self._remaining_after,
             self._corner_limits,
             self._segment,
-            self.lookahead,
-            self.max_speed,
+            min(self.lookahead, CAREFUL_LOOKAHEAD_M) if careful else self.lookahead,
+            self.corner_speed if careful else self.max_speed,
             self.brake,
             self.gain,
             self.dt_s,
@@ -136,7 +147,9 @@ def _project(position, waypoints, lengths, remaining_after, segment):
         length2 = d0 * d0 + d1 * d1 + d2 * d2
         t = 0.0
         if length2 > 0.0:
-            t = ((position[0] - a0) * d0 + (position[1] - a1) * d1 + (position[2] - a2) * d2) / length2
+            t = (
+                (position[0] - a0) * d0 + (position[1] - a1) * d1 + (position[2] - a2) * d2
+            ) / length2
             t = min(1.0, max(0.0, t))
         e0 = position[0] - a0 - t * d0
         e1 = position[1] - a1 - t * d1

@@ -1,13 +1,13 @@
 """One episode, end to end: perceive, update belief, replan if needed, control, step, score.
 
-    world = generate_world(...)            plain data, shared by every agent at this seed
-    loop every control step (dt):
-        perceive        labels drawn for objects in range (viewpoint persistence)
-        update belief   occupancy changes only for objects whose label changed
-        replan          A* + shortening, exactly when the occupancy changed or the path ran out
-        control         one acceleration, within |a| and |v| limits
-        step physics    MuJoCo sub-steps, positions read back after each
-        score           exact sphere distances at every sub-step; goal / collision / timeout
+world = generate_world(...)            plain data, shared by every agent at this seed
+loop every control step (dt):
+    perceive        labels drawn for objects in range (viewpoint persistence)
+    update belief   occupancy changes only for objects whose label changed
+    replan          A* + shortening, exactly when the occupancy changed or the path ran out
+    control         one acceleration, within |a| and |v| limits
+    step physics    MuJoCo sub-steps, positions read back after each
+    score           exact sphere distances at every sub-step; goal / collision / timeout
 """
 
 from __future__ import annotations
@@ -167,7 +167,7 @@ def run_episode(
             need_plan = False
             flying = plan is not None
             if flying:
-                tracker.set_path(plan.waypoints_m)
+                tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments)
             else:
                 plan_failures += 1
             if on_plan is not None:

@@ -51,9 +51,7 @@ def build_model(world: World, drone: DroneConfig) -> mujoco.MjModel:
             name=f"force_{name}", target=f"slide_{name}", trntype=mujoco.mjtTrn.mjTRN_JOINT
         )
         actuator.gainprm[0] = DRONE_MASS_KG
-    for i, (centre, radius, cls) in enumerate(
-        zip(world.centres_m, world.radii_m, world.classes)
-    ):
+    for i, (centre, radius, cls) in enumerate(zip(world.centres_m, world.radii_m, world.classes)):
         bits = 0 if cls == BG else 1
         spec.worldbody.add_geom(
             name=f"object_{i}",

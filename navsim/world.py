@@ -62,9 +62,7 @@ def class_counts(n_objects: int) -> tuple[int, int, int]:
     return base + (rest >= 1), base + (rest >= 2), base
 
 
-def generate_world(
-    config: WorldConfig, scoring: ScoringConfig, n_objects: int, seed: int
-) -> World:
+def generate_world(config: WorldConfig, scoring: ScoringConfig, n_objects: int, seed: int) -> World:
     """Draw the world of (config, N, seed); identical for every agent at that seed.
 
     Centres are uniform in the volume and radii uniform in ``config.radius_range_m``. An object

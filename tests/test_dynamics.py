@@ -2,8 +2,8 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import make_world
+
 from navsim.config import DroneConfig, PlannerConfig
 from navsim.dynamics import PathTracker, clip_norm, min_time_to_cover
 from navsim.physics import Physics

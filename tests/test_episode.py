@@ -3,10 +3,9 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import make_world
+
 from navsim.agents import Agent, resolve_agent
-from navsim.config import Scenario
 from navsim.dynamics import min_time_to_cover
 from navsim.episode import Trace, ground_truth_plan, run_episode
 from navsim.perception.model import three_way
@@ -38,7 +37,7 @@ def test_empty_world_time_is_within_ten_percent_of_the_minimum(scenario, oracle)
     assert result.path_length_m == pytest.approx(distance, abs=0.1)
 
 
-@pytest.mark.parametrize("n", [15, 30, 60])
+@pytest.mark.parametrize("n", [15, 30, 60, 90, 120, 180, 240])
 def test_oracle_is_never_unsafe_and_completes_what_the_truth_allows(scenario, oracle, n):
     for seed in range(40):
         result = run_episode(scenario, oracle, n_objects=n, seed=seed)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
-
 from conftest import make_world
+
 from navsim.config import DroneConfig
 from navsim.physics import Physics
 from navsim.world import BG, ID, OOD

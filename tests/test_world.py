@@ -7,7 +7,14 @@ from navsim.world import BG, ID, OOD, class_counts, generate_world
 
 @pytest.mark.parametrize(
     ("n", "expected"),
-    [(0, (0, 0, 0)), (1, (1, 0, 0)), (2, (1, 1, 0)), (3, (1, 1, 1)), (7, (3, 2, 2)), (60, (20, 20, 20))],
+    [
+        (0, (0, 0, 0)),
+        (1, (1, 0, 0)),
+        (2, (1, 1, 0)),
+        (3, (1, 1, 1)),
+        (7, (3, 2, 2)),
+        (60, (20, 20, 20)),
+    ],
 )
 def test_equal_parts_with_remainder_to_id_then_ood(n, expected):
     assert class_counts(n) == expected

@@ -1,8 +1,8 @@
 """Planning: voxel occupancy, the compiled A*, line-of-sight shortening."""
 
-from navsim.planner.search import PlanResult, astar
 from navsim.planner.grid import Occupancy, VoxelGrid, blocking_radii
 from navsim.planner.plan import Plan, plan_path
+from navsim.planner.search import PlanResult, astar
 from navsim.planner.shorten import shorten_path
 
 __all__ = [

@@ -4,7 +4,9 @@ A believed object with clearance c and radius r blocks every cell whose centre l
 c + r + margin of its centre, margin = half a cell diagonal. Every point of a free cell is then
 at least c + r from the object, so any chain of free cells lies in the continuous free space.
 Occupancy is kept as a per-cell count of blocking objects and updated object by object, in the
-object's bounding box only, so a belief change costs the size of one object's box.
+object's bounding box only, so a belief change costs the size of one object's box. A second
+count grid holds the cores (the same spheres without the margin): cells whose centres lie inside
+a believed zone itself, which a drone leaving a blocked region should not cross.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class VoxelGrid:
-    """Cubic cells of ``cell_m`` over [0, size] in each axis; cell (i, j, k) spans [i, i+1) * cell."""
+    """Cubic cells of ``cell_m`` over [0, size] per axis; cell i spans [i, i + 1) * cell_m."""
 
     size_m: tuple[float, float, float]
     cell_m: float
@@ -55,8 +57,10 @@ class Occupancy:
         self.grid = grid
         self._centres = np.asarray(centres_m, dtype=float)
         self._counts = np.zeros(grid.shape, dtype=np.int32)
+        self._core_counts = np.zeros(grid.shape, dtype=np.int32)
         self._blocking_radius = np.full(len(self._centres), np.nan)
         self._axes = [(np.arange(n) + 0.5) * grid.cell_m for n in grid.shape]
+        self._balls: dict[tuple[int, float], tuple] = {}
 
     @property
     def blocked(self) -> np.ndarray:
@@ -64,8 +68,16 @@ class Occupancy:
         return self._counts > 0
 
     @property
+    def core_blocked(self) -> np.ndarray:
+        """(nx, ny, nz) bool: True where a cell centre lies inside a believed sphere's core.
+
+        The core is the sphere without the margin: clearance + radius.
+        """
+        return self._core_counts > 0
+
+    @property
     def blocking_radius_m(self) -> np.ndarray:
-        """(N,) current blocking radius of every sphere (clearance + radius + margin), NaN if none."""
+        """(N,) blocking radius per sphere (clearance + radius + margin); NaN where none."""
         return self._blocking_radius.copy()
 
     def set(self, indices: np.ndarray, blocking_radius_m: np.ndarray) -> bool:
@@ -79,19 +91,27 @@ class Occupancy:
             old = self._blocking_radius[i]
             if old == radius or (np.isnan(old) and np.isnan(radius)):
                 continue
+            margin = self.grid.margin_m
             if not np.isnan(old):
-                flipped |= self._add(i, old, -1)
+                flipped |= self._add(self._counts, i, old, -1)
+                self._add(self._core_counts, i, old - margin, -1)
             if not np.isnan(radius):
-                flipped |= self._add(i, radius, +1)
+                flipped |= self._add(self._counts, i, radius, +1)
+                self._add(self._core_counts, i, radius - margin, +1)
             self._blocking_radius[i] = radius
         return flipped
 
-    def _add(self, i: int, radius: float, delta: int) -> bool:
-        centre = self._centres[i]
-        box, inside = self._ball(centre, radius)
+    def _add(self, counts: np.ndarray, i: int, radius: float, delta: int) -> bool:
+        if radius < 0:
+            return False
+        key = (int(i), float(radius))
+        ball = self._balls.get(key)
+        if ball is None:
+            ball = self._balls[key] = self._ball(self._centres[i], radius)
+        box, inside = ball
         if box is None:
             return False
-        region = self._counts[box]
+        region = counts[box]
         before = region[inside] > 0
         region[inside] += delta
         return bool(np.any(before != (region[inside] > 0)))
@@ -114,8 +134,6 @@ class Occupancy:
         return tuple(slices), inside
 
 
-def blocking_radii(
-    radii_m: np.ndarray, clearance_m: np.ndarray, margin_m: float
-) -> np.ndarray:
+def blocking_radii(radii_m: np.ndarray, clearance_m: np.ndarray, margin_m: float) -> np.ndarray:
     """Clearance + radius + margin per object; NaN (no blocking) where the clearance is NaN."""
     return np.asarray(clearance_m, dtype=float) + np.asarray(radii_m, dtype=float) + margin_m

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from navsim.planner.search import PlanResult, astar, escape
 from navsim.planner.grid import Occupancy
+from navsim.planner.search import PlanResult, astar, escape
 from navsim.planner.shorten import segment_clearance, shorten_path
 
 
@@ -18,10 +18,12 @@ class Plan:
     Attributes:
         waypoints_m: (K, 3) the drone's position, then shortened cell centres, then the goal.
         grid: the A* result it came from (cells, cost, expansions).
+        escape_segments: how many leading segments start in a blocked cell (the way out).
     """
 
     waypoints_m: np.ndarray
     grid: PlanResult
+    escape_segments: int = 0
 
 
 def plan_path(
@@ -54,9 +56,7 @@ def plan_path(
         )  # fmt: skip
         result = None if rest is None else lead.followed_by(rest)
     else:
-        result = astar(
-            blocked, own, goal_cell, cell_m=grid.cell_m, max_expansions=max_expansions
-        )
+        result = astar(blocked, own, goal_cell, cell_m=grid.cell_m, max_expansions=max_expansions)
     if result is None:
         return None
     points = grid.centres_of(result.path)
@@ -69,7 +69,13 @@ def plan_path(
     else:
         points[-1] = goal_m
     waypoints = shorten_path(points, centres_m, occupancy.blocking_radius_m)
-    return Plan(waypoints_m=waypoints, grid=result)
+    escape_segments = 0
+    if blocked[own]:
+        starts_blocked = [blocked[grid.cell_of(w)] for w in waypoints[:-1]]
+        escape_segments = next(
+            (i for i, inside in enumerate(starts_blocked) if not inside), len(starts_blocked)
+        )
+    return Plan(waypoints_m=waypoints, grid=result, escape_segments=escape_segments)
 
 
 def way_out(
@@ -85,34 +91,38 @@ def way_out(
     the drone's actual position: the first cell is any of the 27 around it whose straight
     segment from the drone does not go deeper into a believed zone (clearance + radius, no
     margin) than the drone already is, and the way out passes only through blocked cells whose
-    centres lie outside every believed zone. Only where no such way exists (the drone deep in a
-    zone after a label change) does it fall back to the plain cheapest way out of the grid.
+    centres lie outside every believed zone. Where no such way exists: a drone inside a zone
+    (after a label change) takes the plain cheapest way out of the grid; a drone outside every
+    zone but walled in by them has no way out (None: it hovers).
     """
     grid = occupancy.grid
     blocked = occupancy.blocked
+    core = occupancy.core_blocked
     cores = occupancy.blocking_radius_m - grid.margin_m
     centres = np.ascontiguousarray(centres_m, dtype=float).reshape(-1, 3)
     own = np.array(grid.cell_of(position_m))
-    neighbours = own + np.array(
-        [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)]
-    )
+    neighbours = own + _AROUND
     neighbours = neighbours[np.all((neighbours >= 0) & (neighbours < grid.shape), axis=1)]
     floor = min(0.0, segment_clearance(position_m, position_m, centres, cores))
     sources, costs = [], []
     for cell, centre in zip(neighbours, grid.centres_of(neighbours)):
-        inside_core = segment_clearance(centre, centre, centres, cores) < 0
-        if blocked[tuple(cell)] and inside_core:
+        if core[tuple(cell)]:
             continue
         if segment_clearance(position_m, centre, centres, cores) >= floor:
             sources.append(cell)
             costs.append(float(np.linalg.norm(centre - position_m)))
     if sources:
         lead = escape(
-            blocked, np.array(sources), np.array(costs), cell_m=grid.cell_m,
-            centres_m=centres, core_radius_m=cores, max_expansions=max_expansions,
+            blocked, np.array(sources), np.array(costs), cell_m=grid.cell_m, avoid=core,
+            max_expansions=max_expansions,
         )  # fmt: skip
         if lead is not None:
             return lead
+    if floor == 0.0:
+        return None  # outside every zone and walled in by them: no way out worth flying
     return escape(
         blocked, own[None, :], np.zeros(1), cell_m=grid.cell_m, max_expansions=max_expansions
     )
+
+
+_AROUND = np.array([(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)])

@@ -198,31 +198,16 @@ def _search(blocked, start, goal, offsets, step_costs, max_expansions, ws_g, par
 
 
 @numba.njit(cache=True)
-def _outside_cores(x, y, z, cell, centres, cores):
-    """True when the centre of cell (x, y, z) lies outside every core sphere."""
-    px, py, pz = (x + 0.5) * cell, (y + 0.5) * cell, (z + 0.5) * cell
-    for i in range(centres.shape[0]):
-        r = cores[i]
-        if not r == r:
-            continue
-        dx, dy, dz = px - centres[i, 0], py - centres[i, 1], pz - centres[i, 2]
-        if dx * dx + dy * dy + dz * dz < r * r:
-            return False
-    return True
-
-
-@numba.njit(cache=True)
-def _escape(blocked, sources, source_g, offsets, step_costs, max_expansions, cell, centres,
-            cores, ws_g, parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
+def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansions, ws_g, parent,
+            seen, closed, where, hf, hg, hn, call):  # fmt: skip
     """Dijkstra from several sources through blocked cells until a free cell is popped.
 
-    A blocked cell may be entered only when its centre lies outside every core sphere (the
-    believed zones without the voxel margin); with no core spheres every blocked cell may be.
-    ``source_g`` are the sources' initial costs in cells. Returns (exit or -1, cost in cells,
-    expansions); sources have parent -1.
+    Cells marked in ``avoid`` are never entered. ``source_g`` are the sources' initial costs in
+    cells. Returns (exit or -1, cost in cells, expansions); sources have parent -1.
     """
     nx, ny, nz = blocked.shape
     flat = blocked.ravel()
+    keep_out = avoid.ravel()
     deltas = (offsets[:, 0] * ny + offsets[:, 1]) * nz + offsets[:, 2]
     size = 0
     for k in range(sources.shape[0]):
@@ -241,10 +226,7 @@ def _escape(blocked, sources, source_g, offsets, step_costs, max_expansions, cel
         interior = 0 < x < nx - 1 and 0 < y < ny - 1 and 0 < z < nz - 1
         for k in range(offsets.shape[0]):
             nb = _neighbour(x, y, z, k, offsets, nx, ny, nz, interior, node, deltas)
-            if nb < 0 or closed[nb] == call:
-                continue
-            cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
-            if flat[nb] and not _outside_cores(cx, cy, cz, cell, centres, cores):
+            if nb < 0 or closed[nb] == call or keep_out[nb]:
                 continue
             cost = g_node + step_costs[k]
             size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, nb, cost, cost,
@@ -322,8 +304,7 @@ def escape(
     source_costs: np.ndarray,
     *,
     cell_m: float = 1.0,
-    centres_m: np.ndarray | None = None,
-    core_radius_m: np.ndarray | None = None,
+    avoid: np.ndarray | None = None,
     max_expansions: int | None = None,
 ) -> PlanResult | None:
     """The cheapest way from any source cell out of the blocked region.
@@ -333,9 +314,8 @@ def escape(
         sources: (K, 3) candidate first cells.
         source_costs: (K,) cost of reaching each source, in metres.
         cell_m: cell edge length in metres.
-        centres_m, core_radius_m: optional spheres (NaN radius: ignored) whose interiors the way
-            out must not pass through: a blocked cell is entered only if its centre lies outside
-            all of them.
+        avoid: optional (nx, ny, nz) bool: cells the way out must not enter (e.g. cells whose
+            centres lie inside a believed zone itself); default none.
         max_expansions: search budget (default: one per cell).
 
     Returns:
@@ -345,19 +325,18 @@ def escape(
     blocked = _check_grid(blocked)
     shape = blocked.shape
     flat_sources = np.array([_flat(c, shape, "source") for c in sources], dtype=np.int64)
-    centres = np.zeros((0, 3)) if centres_m is None else np.asarray(centres_m, dtype=np.float64)
-    cores = np.zeros(0) if core_radius_m is None else np.asarray(core_radius_m, dtype=np.float64)
+    keep_out = np.zeros(shape, dtype=np.bool_) if avoid is None else _check_grid(avoid)
+    if keep_out.shape != shape:
+        raise ValueError(f"avoid must have the grid's shape {shape}, got {keep_out.shape}")
     ws = _workspace(blocked.size)
     exit_cell, cost, used = _escape(
         blocked,
+        keep_out,
         flat_sources,
         np.asarray(source_costs, dtype=np.float64) / cell_m,
         _OFFSETS,
         _STEP_COSTS,
         blocked.size if max_expansions is None else int(max_expansions),
-        float(cell_m),
-        np.ascontiguousarray(centres.reshape(-1, 3)),
-        np.ascontiguousarray(cores),
         *ws.arrays(),
         ws.next_call(),
     )

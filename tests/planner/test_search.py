@@ -208,3 +208,29 @@ def test_the_planner_knows_nothing_of_mujoco():
     code = "import sys, navsim.planner; print('mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_escape_never_enters_avoided_cells():
+    from navsim.planner.search import escape
+
+    blocked = grid_from(
+        """
+        ......
+        .####.
+        .####.
+        .####.
+        ......
+        """
+    )
+    avoid = np.zeros_like(blocked)
+    avoid[1, 1:5, 0] = True  # no way up through the block's top row
+    result = escape(blocked, np.array([(2, 1, 0)]), np.zeros(1), avoid=avoid)
+    assert cells(result.path) == [(2, 1, 0), (2, 0, 0)]
+    # from (2, 2): left along the row to (2, 0), the only way of cost 2
+    result = escape(blocked, np.array([(2, 2, 0)]), np.zeros(1), avoid=avoid)
+    assert not any(avoid[c] for c in cells(result.path))
+    assert cells(result.path) == [(2, 2, 0), (2, 1, 0), (2, 0, 0)]
+    assert result.cost == pytest.approx(2.0)
+    avoid[3, :, 0] = True
+    avoid[2, 0, 0] = avoid[2, 5, 0] = avoid[1, 0, 0] = avoid[1, 5, 0] = True
+    assert escape(blocked, np.array([(2, 2, 0)]), np.zeros(1), avoid=avoid) is None
