@@ -74,6 +74,156 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _int_list(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers >= 0, got {text!r}"
+        ) from None
+    if not values or any(v < 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
+    return values
+
+
+def _positive_int(text: str) -> int:
+    value = _non_negative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def _add_sweep(subparsers) -> None:
+    sweep = subparsers.add_parser(
+        "sweep",
+        help="run agents x object counts x seeds and write tables with confidence intervals",
+        description=(
+            "Run every episode of a scenario (agents x N x seeds) in parallel into a SQLite "
+            "results store, then write episodes.csv, summary.csv and the summary table. "
+            "Rerunning the same command on the same --out computes only missing episodes."
+        ),
+    )
+    sweep.add_argument(
+        "scenario", nargs="?", help="scenario TOML file (default: scenarios/paper.toml)"
+    )
+    sweep.add_argument("--agents", help="comma-separated subset of the scenario's agents")
+    sweep.add_argument("--objects", type=_int_list, help="comma-separated N values, e.g. 15,30")
+    sweep.add_argument("--seeds", type=_positive_int, help="run seeds 0..K-1")
+    sweep.add_argument("--jobs", type=_positive_int, help="worker processes (default: all cores)")
+    sweep.add_argument(
+        "--backend", choices=["loky", "dask"], default="loky",
+        help="loky: local processes (default); dask: an existing cluster (--scheduler)",
+    )  # fmt: skip
+    sweep.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
+    sweep.add_argument("--out", help="output folder (default: results/<scenario>-<timestamp>)")
+    sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sweep.set_defaults(handler=_sweep)
+
+    report = subparsers.add_parser(
+        "report",
+        help="write the CSVs and print the summary of a results folder (also a partial one)",
+        description="Rebuild episodes.csv, summary.csv and the summary table from OUT's store.",
+    )
+    report.add_argument("out", help="a results folder written by navsim sweep")
+    report.set_defaults(handler=_report)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    import time
+
+    from navsim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, with_overrides
+    from navsim.store import StoreMismatch
+    from navsim.sweep import run_sweep
+
+    if args.backend == "dask" and not args.scheduler:
+        raise UsageError("navsim sweep: --backend dask needs --scheduler ADDRESS")
+    try:
+        spec = load_scenario(args.scenario or DEFAULT_SCENARIO)
+        spec = with_overrides(
+            spec,
+            agents=args.agents.split(",") if args.agents else None,
+            objects=args.objects,
+            seeds=args.seeds,
+        )
+    except ScenarioError as exc:
+        raise UsageError(f"navsim sweep: {exc}") from None
+    out = args.out or f"results/{spec.scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    episodes = len(spec.run_agents) * len(spec.objects) * spec.seeds
+    print(
+        f"navsim sweep: {spec.scenario.name} ({spec.path}): {len(spec.run_agents)} agents x "
+        f"N {list(spec.objects)} x {spec.seeds} seeds = {episodes} episodes -> {out}",
+        file=sys.stderr,
+    )
+    try:
+        outcome = run_sweep(
+            spec, out, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
+            progress=not args.no_progress, command=" ".join(sys.argv),
+        )  # fmt: skip
+    except StoreMismatch as exc:
+        raise UsageError(f"navsim sweep: {exc}") from None
+    status = _write_report(out)
+    rate = outcome.ran / outcome.elapsed_s if outcome.elapsed_s > 0 else 0.0
+    print(
+        f"ran {outcome.ran} episodes in {outcome.elapsed_s:.1f} s ({rate:.1f}/s), "
+        f"{outcome.skipped} already in the store, {outcome.errors} errors -> {out}",
+        file=sys.stderr,
+    )
+    if outcome.interrupted:
+        print("interrupted: rerun the same command to finish the missing episodes", file=sys.stderr)
+        return 130
+    if outcome.errors:
+        print(
+            f"navsim sweep: {outcome.errors} episodes failed (status 'error' in "
+            f"{out}/episodes.csv, with their tracebacks)",
+            file=sys.stderr,
+        )
+        return 1
+    return status
+
+
+def _report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from navsim.store import DB_NAME
+
+    if not (Path(args.out) / DB_NAME).exists():
+        raise UsageError(f"navsim report: {args.out}: no {DB_NAME} here (not a sweep folder)")
+    return _write_report(args.out)
+
+
+def _write_report(out: str) -> int:
+    import tomllib
+
+    from navsim.report import format_summary, summarize, write_exports
+    from navsim.store import ResultStore
+
+    store = ResultStore(out)
+    try:
+        manifest = store.manifest()
+        episodes = store.episodes()
+    finally:
+        store.close()
+    text = manifest.get("scenario_text", "")
+    agents, baseline = None, None
+    try:
+        data = tomllib.loads(text)
+        agents = list(data.get("agents", {}))
+        baseline = data.get("sweep", {}).get("baseline", "oracle" if "oracle" in agents else None)
+    except tomllib.TOMLDecodeError:
+        pass
+    summary = summarize(episodes, agents=agents, baseline=baseline)
+    write_exports(out, episodes, summary, agents)
+    if not summary.empty:
+        print(format_summary(summary))
+    errors = int((episodes["status"] != "ok").sum()) if len(episodes) else 0
+    print(
+        f"{len(episodes) - errors} episodes ({errors} errors) in {out}: episodes.csv, "
+        "summary.csv, timings.csv",
+        file=sys.stderr,
+    )
+    return 0
+
+
 def format_result(record: dict) -> str:
     """A short human-readable summary of one episode record."""
 
@@ -108,6 +258,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     _add_run(subparsers)
+    _add_sweep(subparsers)
+    from navsim.planner.check_cli import add_parser as add_check_planner_parser
+
+    add_check_planner_parser(subparsers)
+    from navsim.perception.cli import add_parser as add_perception_parser
+
+    add_perception_parser(subparsers)
     return parser
 
 

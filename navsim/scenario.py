@@ -1,0 +1,296 @@
+"""Scenario files: every parameter of a study in one strict TOML file.
+
+A scenario file has the sections of ``navsim.config`` (``[world]``, ``[drone]``,
+``[perception]``, ``[planner]``, ``[scoring]``), each optional and holding only the fields it
+changes, plus the study itself:
+
+    name = "paper"
+    [sweep]
+    objects = [15, 30, 60]      # N values
+    seeds = 40                  # seeds 0 .. seeds-1
+    baseline = "oracle"         # agent for the paired relative-time figure
+    [agents]                    # agent name -> perception model (shipped name or path)
+    oracle = "oracle"
+    mine = "models/mine.toml"   # relative to this file
+
+Unknown keys and values of the wrong type are errors that name the file and the field.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+import types
+import typing
+from dataclasses import MISSING, dataclass, fields, is_dataclass, replace
+from pathlib import Path
+
+from navsim.agents import Agent
+from navsim.config import (
+    DroneConfig,
+    PerceptionConfig,
+    PlannerConfig,
+    Scenario,
+    ScoringConfig,
+    WorldConfig,
+)
+from navsim.perception.library import is_path, resolve_model
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+"""The shipped scenarios (the repository's ``scenarios/``)."""
+
+DEFAULT_SCENARIO = SCENARIO_DIR / "paper.toml"
+
+SECTIONS: dict[str, type] = {
+    "world": WorldConfig,
+    "drone": DroneConfig,
+    "perception": PerceptionConfig,
+    "planner": PlannerConfig,
+    "scoring": ScoringConfig,
+}
+TOP_LEVEL = {"name", "description", "sweep", "agents", *SECTIONS}
+SWEEP_KEYS = {"objects", "seeds", "baseline"}
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message is one line naming file and field."""
+
+
+@dataclass(frozen=True)
+class ScenarioFile:
+    """A loaded scenario file.
+
+    Attributes:
+        path: the file.
+        text: its exact contents (stored with the results).
+        scenario: the simulation parameters.
+        agents: agent name -> perception model, in file order (all the file defines).
+        run_agents: the agents a sweep runs (all, or an ``--agents`` subset), in order.
+        objects: the N values of the sweep.
+        seeds: number of seeds (0 .. seeds-1).
+        baseline: the agent that relative times are measured against, or None.
+    """
+
+    path: Path
+    text: str
+    scenario: Scenario
+    agents: dict[str, Agent]
+    run_agents: tuple[str, ...]
+    objects: tuple[int, ...]
+    seeds: int
+    baseline: str | None
+
+    @property
+    def content_hash(self) -> str:
+        """SHA-256 of everything that decides an episode's outcome.
+
+        Covers every simulation parameter and every agent's model (labels, matrix, counts,
+        policy, sampling), not the grid of N and seeds, so a sweep can be extended in place.
+        """
+        payload = {
+            "scenario": _plain(self.scenario),
+            "agents": {name: _model_identity(agent) for name, agent in self.agents.items()},
+        }
+        text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def load_scenario(path: str | Path) -> ScenarioFile:
+    """Read and validate a scenario file.
+
+    Raises:
+        ScenarioError: one line, ``FILE: FIELD: problem``.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+
+    def fail(field: str, problem: str) -> typing.NoReturn:
+        raise ScenarioError(f"{path}: {field}: {problem}")
+
+    for key in data:
+        if key not in TOP_LEVEL:
+            fail(key, f"unknown key (expected one of {', '.join(sorted(TOP_LEVEL))})")
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        fail("name", f"expected a non-empty string, got {name!r}")
+    if not isinstance(data.get("description", ""), str):
+        fail("description", "expected a string")
+
+    sections = {}
+    for section, cls in SECTIONS.items():
+        table = data.get(section, {})
+        if not isinstance(table, dict):
+            fail(section, "expected a table")
+        sections[section] = _build(cls, table, section, fail)
+    try:
+        scenario = Scenario(name=name, **sections)
+        scenario.drone.substeps  # noqa: B018 - raises on a timestep that does not divide dt
+    except ValueError as exc:
+        fail(_field_of(str(exc)), str(exc))
+
+    sweep = data.get("sweep", {})
+    if not isinstance(sweep, dict):
+        fail("sweep", "expected a table")
+    for key in sweep:
+        if key not in SWEEP_KEYS:
+            fail(f"sweep.{key}", f"unknown key (expected one of {', '.join(sorted(SWEEP_KEYS))})")
+    objects = sweep.get("objects", [15, 30, 60])
+    if (
+        not isinstance(objects, list)
+        or not objects
+        or not all(_is_int(n) and n >= 0 for n in objects)
+    ):
+        fail("sweep.objects", f"expected a non-empty list of integers >= 0, got {objects!r}")
+    seeds = sweep.get("seeds", 10)
+    if not _is_int(seeds) or seeds < 1:
+        fail("sweep.seeds", f"expected an integer >= 1, got {seeds!r}")
+
+    agent_table = data.get("agents")
+    if not isinstance(agent_table, dict) or not agent_table:
+        fail("agents", "expected a table of agent name = perception model (name or path)")
+    agents = {}
+    for agent_name, ref in agent_table.items():
+        if not isinstance(ref, str) or not ref:
+            fail(f"agents.{agent_name}", f"expected a model name or path, got {ref!r}")
+        if is_path(ref) and not Path(ref).is_absolute():
+            ref = str(path.parent / ref)
+        try:
+            agents[agent_name] = Agent(name=agent_name, model=resolve_model(ref))
+        except ValueError as exc:
+            first = str(exc).splitlines()[0]
+            fail(f"agents.{agent_name}", first)
+    baseline = sweep.get("baseline", "oracle" if "oracle" in agents else None)
+    if baseline is not None and baseline not in agents:
+        fail(
+            "sweep.baseline", f"expected one of the agents ({', '.join(agents)}), got {baseline!r}"
+        )
+    return ScenarioFile(
+        path=path,
+        text=text,
+        scenario=scenario,
+        agents=agents,
+        run_agents=tuple(agents),
+        objects=tuple(int(n) for n in objects),
+        seeds=int(seeds),
+        baseline=baseline,
+    )
+
+
+def with_overrides(
+    spec: ScenarioFile,
+    *,
+    agents: list[str] | None = None,
+    objects: list[int] | None = None,
+    seeds: int | None = None,
+) -> ScenarioFile:
+    """The same scenario on a narrower or wider grid (``--agents``, ``--objects``, ``--seeds``).
+
+    Raises:
+        ScenarioError: for an agent the scenario does not define.
+    """
+    run_agents = spec.run_agents
+    if agents is not None:
+        unknown = [a for a in agents if a not in spec.agents]
+        if unknown:
+            raise ScenarioError(
+                f"--agents: {', '.join(unknown)} not in {spec.path} "
+                f"(its agents: {', '.join(spec.agents)})"
+            )
+        run_agents = tuple(agents)
+    return replace(
+        spec,
+        run_agents=run_agents,
+        objects=tuple(objects) if objects is not None else spec.objects,
+        seeds=seeds if seeds is not None else spec.seeds,
+    )
+
+
+def _build(cls: type, table: dict, section: str, fail) -> object:
+    known = {f.name: f for f in fields(cls)}
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for key, value in table.items():
+        if key not in known:
+            fail(f"{section}.{key}", f"unknown key (expected one of {', '.join(known)})")
+        values[key] = _coerce(value, hints[key], f"{section}.{key}", fail)
+    missing = [
+        f.name for f in known.values() if f.default is MISSING and f.default_factory is MISSING
+    ]
+    for key in missing:
+        if key not in values:
+            fail(f"{section}.{key}", "required")
+    try:
+        return cls(**values)
+    except ValueError as exc:
+        fail(_field_of(str(exc), section), str(exc))
+
+
+def _coerce(value: object, hint: object, field: str, fail) -> object:
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        if not isinstance(value, bool):
+            fail(field, f"expected true or false, got {value!r}")
+        return value
+    if hint is int:
+        if not _is_int(value):
+            fail(field, f"expected an integer, got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            fail(field, f"expected a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            fail(field, f"expected a string, got {value!r}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list) or len(value) != len(args):
+            fail(field, f"expected a list of {len(args)} numbers, got {value!r}")
+        return tuple(_coerce(v, a, field, fail) for v, a in zip(value, args))
+    if origin in (typing.Union, types.UnionType):
+        for arg in typing.get_args(hint):
+            if arg is type(None):
+                continue
+            return _coerce(value, arg, field, fail)
+    fail(field, f"unsupported value {value!r}")
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _field_of(message: str, section: str | None = None) -> str:
+    """The ``section.field`` a config ValueError names, e.g. 'drone.dt_s'."""
+    for word in message.replace("=", " ").split():
+        if "." in word and word.split(".")[0] in SECTIONS:
+            return word.rstrip(":,")
+    return section or "scenario"
+
+
+def _plain(obj: object) -> object:
+    if is_dataclass(obj):
+        return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj)}
+    if isinstance(obj, tuple | list):
+        return [_plain(v) for v in obj]
+    return obj
+
+
+def _model_identity(agent: Agent) -> dict:
+    model = agent.model
+    return {
+        "labels": list(model.labels),
+        "matrix": model.matrix.tolist(),
+        "counts": None if model.counts is None else model.counts.tolist(),
+        "clearance_m": list(model.clearance_m),
+        "sample": getattr(model, "sample", "fixed"),
+        "prior": getattr(model, "prior", None),
+    }

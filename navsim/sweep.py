@@ -1,0 +1,201 @@
+"""The sweep: agents x N x seeds, in parallel through joblib, into the results store.
+
+Every episode is a pure function of (scenario, agent, N, seed), so the table is the same for any
+worker count, backend or completion order. Episodes run in worker processes (joblib's loky
+by default, or an existing Dask cluster); the parent writes each row to the store as soon as
+it arrives. Seeds are paired: at a given (N, seed) every agent flies the same world.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+import traceback
+from collections.abc import Iterator
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import joblib
+import numpy as np
+
+from navsim.agents import Agent
+from navsim.config import Scenario
+from navsim.episode import ground_truth_plan, run_episode
+from navsim.scenario import ScenarioFile
+from navsim.store import ResultStore
+from navsim.world import generate_world
+
+BACKENDS = ("loky", "dask")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One episode of the grid."""
+
+    agent: str
+    n_objects: int
+    seed: int
+
+
+def grid(spec: ScenarioFile) -> list[Cell]:
+    """All episodes of a sweep, N-major, then seed, then agent.
+
+    A partial run therefore holds complete (N, seed) pairs for paired comparison.
+    """
+    return [
+        Cell(agent, n, seed)
+        for n in spec.objects
+        for seed in range(spec.seeds)
+        for agent in spec.run_agents
+    ]
+
+
+@lru_cache(maxsize=512)
+def truth_path_length(scenario: Scenario, n_objects: int, seed: int) -> float:
+    """Length in metres of the shortened A* path on the true occupancy; NaN if there is none.
+
+    Cached per process: every agent at one (N, seed) shares the world.
+    """
+    world = generate_world(scenario.world, scenario.scoring, n_objects, seed)
+    plan = ground_truth_plan(scenario, world)
+    if plan is None:
+        return math.nan
+    return float(np.linalg.norm(np.diff(plan.waypoints_m, axis=0), axis=1).sum())
+
+
+def run_cell(scenario: Scenario, scenario_hash: str, agent: Agent, cell: Cell) -> dict:
+    """Run one episode; never raises: a failure becomes a row with status 'error'."""
+    key = {
+        "scenario_hash": scenario_hash,
+        "agent": cell.agent,
+        "model": agent.model.name,
+        "n_objects": cell.n_objects,
+        "seed": cell.seed,
+    }
+    try:
+        result = run_episode(scenario, agent, n_objects=cell.n_objects, seed=cell.seed)
+        truth = truth_path_length(scenario, cell.n_objects, cell.seed)
+    except Exception:  # noqa: BLE001 - the sweep records every failure and goes on
+        return {**key, "status": "error", "error": traceback.format_exc()}
+    return {**result.to_dict(), **key, "truth_path_m": truth, "status": "ok", "error": None}
+
+
+@dataclass
+class SweepOutcome:
+    """What a sweep did."""
+
+    total: int
+    skipped: int
+    ran: int
+    errors: int
+    elapsed_s: float
+    interrupted: bool = False
+
+
+def run_sweep(
+    spec: ScenarioFile,
+    folder: str | Path,
+    *,
+    jobs: int | None = None,
+    backend: str = "loky",
+    scheduler: str | None = None,
+    progress: bool = True,
+    command: str = "",
+) -> SweepOutcome:
+    """Run every missing episode of ``spec`` into the store in ``folder``.
+
+    Args:
+        spec: the scenario file (with any command-line overrides applied).
+        folder: output folder; created if missing, refused if it holds another scenario.
+        jobs: worker processes (default: all cores); 1 runs in this process.
+        backend: "loky" (local processes) or "dask" (an existing cluster at ``scheduler``).
+        scheduler: the Dask scheduler address, e.g. "tcp://127.0.0.1:8786".
+        progress: show a progress bar on stderr.
+        command: the command line, recorded in the manifest.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "dask" and not scheduler:
+        raise ValueError("the dask backend needs --scheduler ADDRESS")
+    scenario_hash = spec.content_hash
+    store = ResultStore(
+        folder,
+        scenario_hash=scenario_hash,
+        scenario_text=spec.text,
+        scenario_name=spec.scenario.name,
+    )
+    store.mark_started(command)
+    done = store.done_keys(scenario_hash)
+    cells = grid(spec)
+    todo = [c for c in cells if (c.agent, c.n_objects, c.seed) not in done]
+    start = time.perf_counter()
+    errors = ran = 0
+    interrupted = False
+    bar = _progress_bar(len(todo), progress)
+    try:
+        for row in _execute(spec, scenario_hash, todo, jobs, backend, scheduler):
+            store.put(row)
+            ran += 1
+            errors += row["status"] != "ok"
+            bar.update(1)
+            if errors:
+                bar.set_postfix(errors=errors)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+        store.mark_finished()
+        store.close()
+    return SweepOutcome(
+        total=len(cells),
+        skipped=len(cells) - len(todo),
+        ran=ran,
+        errors=errors,
+        elapsed_s=time.perf_counter() - start,
+        interrupted=interrupted,
+    )
+
+
+def _execute(
+    spec: ScenarioFile,
+    scenario_hash: str,
+    todo: list[Cell],
+    jobs: int | None,
+    backend: str,
+    scheduler: str | None,
+) -> Iterator[dict]:
+    if not todo:
+        return
+    tasks = (
+        joblib.delayed(run_cell)(spec.scenario, scenario_hash, spec.agents[c.agent], c)
+        for c in todo
+    )
+    if backend == "dask":
+        from distributed import Client
+
+        with Client(scheduler), joblib.parallel_config(backend="dask"):
+            yield from joblib.Parallel(return_as="generator_unordered")(tasks)
+        return
+    n_jobs = jobs or os.cpu_count() or 1
+    if n_jobs == 1:
+        for c in todo:
+            yield run_cell(spec.scenario, scenario_hash, spec.agents[c.agent], c)
+        return
+    yield from joblib.Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
+
+
+def _progress_bar(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        unit="ep",
+        desc="episodes",
+        file=sys.stderr,
+        disable=not enabled,
+        dynamic_ncols=True,
+        smoothing=0.05,
+    )
