@@ -51,6 +51,11 @@ def _add_run(subparsers) -> None:
     run.add_argument(
         "--trace", metavar="FILE", help="write per-control-step states, labels and plans (JSON)"
     )
+    run.add_argument(
+        "--check-plans",
+        action="store_true",
+        help="validate every plan with OMPL's checker (debug mode for planner changes)",
+    )
     run.set_defaults(handler=_run)
 
 
@@ -63,14 +68,32 @@ def _run(args: argparse.Namespace) -> int:
         agent = resolve_agent(args.agent)
     except ValueError as exc:
         raise UsageError(f"navsim run: --agent: {exc}") from None
+    scenario = Scenario()
+    checker, world = None, None
+    if args.check_plans:
+        from navsim.planner.check import EpisodePlanChecker, OmplMissingError
+
+        try:
+            checker = EpisodePlanChecker.for_episode(
+                scenario, n_objects=args.objects, seed=args.seed
+            )
+        except OmplMissingError as exc:
+            raise UsageError(f"navsim run: --check-plans: {exc}") from None
+        world = checker.world
     trace = Trace() if args.trace else None
-    result = run_episode(Scenario(), agent, n_objects=args.objects, seed=args.seed, trace=trace)
+    result = run_episode(
+        scenario, agent, n_objects=args.objects, seed=args.seed, trace=trace, world=world,
+        on_plan=checker,
+    )  # fmt: skip
     if trace is not None:
         trace.write(args.trace)
     if args.json:
         print(json.dumps(result.to_dict()))
     else:
         print(format_result(result.to_dict()))
+    if checker is not None:
+        print(checker.summary(), file=sys.stderr)
+        return 0 if checker.all_valid else 1
     return 0
 
 

@@ -84,6 +84,7 @@ class PlannerConfig:
     lookahead_m: float = 1.5  # default: carrot distance of the path tracker
     corner_speed_mps: float = 1.0  # default: speed through a right-angle corner
     speed_gain: float = 1.0  # default: fraction of the velocity error removed per step
+    escape_weight: float = 2.0  # default: cost factor of steps through blocked cells
 
     @property
     def margin_m(self) -> float:

@@ -74,6 +74,8 @@ def ground_truth_plan(scenario: Scenario, world: World) -> Plan | None:
         np.asarray(scenario.world.start_m, dtype=float),
         np.asarray(scenario.world.goal_m, dtype=float),
         world.centres_m,
+        goal_radius_m=scenario.world.goal_radius_m,
+        escape_weight=scenario.planner.escape_weight,
         max_expansions=scenario.planner.max_expansions or None,
     )
 
@@ -161,7 +163,11 @@ def run_episode(
 
         if need_plan:
             tic = time.perf_counter()
-            plan = plan_path(occupancy, position, goal, world.centres_m, max_expansions=budget)
+            plan = plan_path(
+                occupancy, position, goal, world.centres_m,
+                goal_radius_m=scenario.world.goal_radius_m,
+                escape_weight=planner_cfg.escape_weight, max_expansions=budget,
+            )  # fmt: skip
             planner_s += time.perf_counter() - tic
             replans += 1
             need_plan = False

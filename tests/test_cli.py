@@ -55,3 +55,10 @@ def test_console_script_help():
     assert exe is not None
     out = subprocess.run([exe, "run", "--help"], capture_output=True, text=True, check=True)
     assert "--objects" in out.stdout and "--trace" in out.stdout
+
+
+def test_run_check_plans_validates_every_plan_with_ompl(capsys):
+    assert main(["run", "--agent", "yolov8-aot-m1", "--objects", "30", "--seed", "1",
+                 "--check-plans"]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "plans valid under OMPL's checker" in err

@@ -81,12 +81,12 @@ def test_intrusion_without_collision_is_unsafe(scenario):
 
 
 def test_no_path_means_hover_until_the_time_limit(scenario, oracle):
-    # an ood object above the goal: the goal lies outside its true zone (13.5 m from the
-    # surface) but its cell lies inside the inflated one, so no plan can reach it
-    world = make_world([((78.0, 40.0, 26.0), 0.5, OOD)])
-    result = run_episode(scenario, oracle, n_objects=1, seed=0, world=world)
+    # a wall of ood objects across the volume at x = 40: once the oracle sees it, no plan
+    wall = [((40.0, y, z), 1.0, OOD) for y in range(0, 81, 8) for z in (4.0, 12.0, 20.0)]
+    world = make_world(wall)
+    result = run_episode(scenario, oracle, n_objects=len(wall), seed=0, world=world)
     assert result.outcome == "timeout" and result.time_s == scenario.scoring.time_limit_s
-    assert result.plan_failures >= 1 and not result.completed
+    assert result.plan_failures >= 1 and not result.completed and not result.unsafe
 
 
 def test_same_seed_gives_identical_records(scenario):

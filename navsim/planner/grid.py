@@ -5,8 +5,10 @@ c + r + margin of its centre, margin = half a cell diagonal. Every point of a fr
 at least c + r from the object, so any chain of free cells lies in the continuous free space.
 Occupancy is kept as a per-cell count of blocking objects and updated object by object, in the
 object's bounding box only, so a belief change costs the size of one object's box. A second
-count grid holds the cores (the same spheres without the margin): cells whose centres lie inside
-a believed zone itself, which a drone leaving a blocked region should not cross.
+count grid holds the cores (the spheres with half the margin, clearance + radius + margin / 2):
+a drone leaving a blocked region crosses only cells outside every core. Centres outside the
+cores are far enough apart from a zone that the straight step between two of them (at most a
+cell diagonal) stays outside it, for zones of radius >= 1.3 m at 2 m cells.
 """
 
 from __future__ import annotations
@@ -71,7 +73,7 @@ class Occupancy:
     def core_blocked(self) -> np.ndarray:
         """(nx, ny, nz) bool: True where a cell centre lies inside a believed sphere's core.
 
-        The core is the sphere without the margin: clearance + radius.
+        The core is the sphere with half the margin: clearance + radius + margin / 2.
         """
         return self._core_counts > 0
 
@@ -91,13 +93,13 @@ class Occupancy:
             old = self._blocking_radius[i]
             if old == radius or (np.isnan(old) and np.isnan(radius)):
                 continue
-            margin = self.grid.margin_m
+            half = 0.5 * self.grid.margin_m
             if not np.isnan(old):
                 flipped |= self._add(self._counts, i, old, -1)
-                self._add(self._core_counts, i, old - margin, -1)
+                self._add(self._core_counts, i, old - half, -1)
             if not np.isnan(radius):
                 flipped |= self._add(self._counts, i, radius, +1)
-                self._add(self._core_counts, i, radius - margin, +1)
+                self._add(self._core_counts, i, radius - half, +1)
             self._blocking_radius[i] = radius
         return flipped
 

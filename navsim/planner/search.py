@@ -157,33 +157,56 @@ def _neighbour(x, y, z, k, offsets, nx, ny, nz, interior, node, deltas):
     return node + deltas[k]
 
 
-@numba.njit(cache=True)
-def _search(blocked, start, goal, offsets, step_costs, max_expansions, ws_g, parent, seen,
-            closed, where, hf, hg, hn, call):  # fmt: skip
-    """A* over flat cell indices from ``start`` to ``goal`` through free cells.
+@numba.njit(cache=True, inline="always")
+def _to_box(v: int, lo: int, hi: int) -> int:
+    if v < lo:
+        return lo
+    if v > hi:
+        return hi
+    return v
 
-    The workspace arrays are reused across calls: an entry is valid only where ``seen`` (or
-    ``closed``) equals ``call``, so a call costs nothing to reset. The heap is indexed (each
-    cell at most once, decrease-key on improvement). Returns (goal or -1, cost in cells,
-    expansions).
+
+@numba.njit(cache=True)
+def _search(blocked, starts, start_g, goals, offsets, step_costs, max_expansions, ws_g, parent,
+            seen, closed, where, hf, hg, hn, call):  # fmt: skip
+    """A* over flat cell indices from ``starts`` to the nearest of ``goals`` through free cells.
+
+    ``start_g`` are the starts' initial costs in cells (all zero for a plain search).
+    The heuristic is the octile distance to the bounding box of the goal cells: a distance to
+    a fixed set, so admissible and consistent, and exact for a single goal. The workspace
+    arrays are reused across calls: an entry is valid only where ``seen`` (or ``closed``)
+    equals ``call``, so a call costs nothing to reset. The heap is indexed (each cell at most
+    once, decrease-key on improvement). Returns (goal reached or -1, cost in cells, expansions).
     """
     nx, ny, nz = blocked.shape
     flat = blocked.ravel()
     deltas = (offsets[:, 0] * ny + offsets[:, 1]) * nz + offsets[:, 2]
-    gx, gy, gz = goal // (ny * nz), (goal // nz) % ny, goal % nz
-    sx, sy, sz = start // (ny * nz), (start // nz) % ny, start % nz
-    size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, 0, start, 0.0,
-                  _octile(sx, sy, sz, gx, gy, gz), -1)  # fmt: skip
+    x0, y0, z0 = nx, ny, nz
+    x1 = y1 = z1 = -1
+    for goal in goals:
+        gx, gy, gz = goal // (ny * nz), (goal // nz) % ny, goal % nz
+        x0, x1 = min(x0, gx), max(x1, gx)
+        y0, y1 = min(y0, gy), max(y1, gy)
+        z0, z1 = min(z0, gz), max(z1, gz)
+    size = 0
+    for i in range(starts.shape[0]):
+        start = starts[i]
+        sx, sy, sz = start // (ny * nz), (start // nz) % ny, start % nz
+        h0 = _octile(sx, sy, sz, _to_box(sx, x0, x1), _to_box(sy, y0, y1), _to_box(sz, z0, z1))
+        size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, start, start_g[i],
+                      start_g[i] + h0, -1)  # fmt: skip
     expansions = 0
     while size > 0:
         node, g_node, size = _pop(hf, hg, hn, where, size)
         closed[node] = call
-        if node == goal:
-            return node, g_node, expansions
+        x, y, z = node // (ny * nz), (node // nz) % ny, node % nz
+        if x0 <= x <= x1 and y0 <= y <= y1 and z0 <= z <= z1:
+            for goal in goals:
+                if node == goal:
+                    return node, g_node, expansions
         if expansions >= max_expansions:
             break
         expansions += 1
-        x, y, z = node // (ny * nz), (node // nz) % ny, node % nz
         interior = 0 < x < nx - 1 and 0 < y < ny - 1 and 0 < z < nz - 1
         for k in range(offsets.shape[0]):
             nb = _neighbour(x, y, z, k, offsets, nx, ny, nz, interior, node, deltas)
@@ -191,19 +214,25 @@ def _search(blocked, start, goal, offsets, step_costs, max_expansions, ws_g, par
                 continue
             cost = g_node + step_costs[k]
             if seen[nb] != call or cost < ws_g[nb]:
-                h = _octile(x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2], gx, gy, gz)
+                cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
+                h = _octile(cx, cy, cz, _to_box(cx, x0, x1), _to_box(cy, y0, y1),
+                            _to_box(cz, z0, z1))  # fmt: skip
                 size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, nb, cost,
                               cost + h, node)  # fmt: skip
     return -1, np.inf, expansions
 
 
 @numba.njit(cache=True)
-def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansions, ws_g, parent,
-            seen, closed, where, hf, hg, hn, call):  # fmt: skip
+def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansions, flood,
+            weight, ws_g, parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
     """Dijkstra from several sources through blocked cells until a free cell is popped.
 
-    Cells marked in ``avoid`` are never entered. ``source_g`` are the sources' initial costs in
-    cells. Returns (exit or -1, cost in cells, expansions); sources have parent -1.
+    Cells marked in ``avoid`` are never entered; steps inside the blocked region cost
+    ``weight`` times their length. ``source_g`` are the sources' initial costs in cells.
+    With ``flood`` the search does not stop at the first free cell: it reaches every free
+    cell bordering the region (without expanding them), whose costs are then read from the
+    workspace. Returns (first exit or -1, its cost in cells, expansions); sources have
+    parent -1.
     """
     nx, ny, nz = blocked.shape
     flat = blocked.ravel()
@@ -214,11 +243,16 @@ def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansio
         size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, sources[k],
                       source_g[k], source_g[k], -1)  # fmt: skip
     expansions = 0
+    first, first_g = -1, np.inf
     while size > 0:
         node, g_node, size = _pop(hf, hg, hn, where, size)
         closed[node] = call
         if not flat[node]:
-            return node, g_node, expansions
+            if not flood:
+                return node, g_node, expansions
+            if first < 0:
+                first, first_g = node, g_node
+            continue
         if expansions >= max_expansions:
             break
         expansions += 1
@@ -228,10 +262,10 @@ def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansio
             nb = _neighbour(x, y, z, k, offsets, nx, ny, nz, interior, node, deltas)
             if nb < 0 or closed[nb] == call or keep_out[nb]:
                 continue
-            cost = g_node + step_costs[k]
+            cost = g_node + weight * step_costs[k]
             size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, nb, cost, cost,
                           node)  # fmt: skip
-    return -1, np.inf, expansions
+    return first, first_g, expansions
 
 
 @numba.njit(cache=True)
@@ -275,13 +309,14 @@ class _Workspace:
         return self.g, self.parent, self.seen, self.closed, self.where, self.hf, self.hg, self.hn
 
 
-_WORKSPACES: dict[int, _Workspace] = {}
+_WORKSPACES: dict[tuple[int, int], _Workspace] = {}
 
 
-def _workspace(n_cells: int) -> _Workspace:
-    ws = _WORKSPACES.get(n_cells)
+def _workspace(n_cells: int, slot: int = 0) -> _Workspace:
+    """Slot 0 serves A*, slot 1 the way out, so a combined plan can trace both legs."""
+    ws = _WORKSPACES.get((n_cells, slot))
     if ws is None:
-        ws = _WORKSPACES[n_cells] = _Workspace(n_cells)
+        ws = _WORKSPACES[(n_cells, slot)] = _Workspace(n_cells)
     return ws
 
 
@@ -328,7 +363,7 @@ def escape(
     keep_out = np.zeros(shape, dtype=np.bool_) if avoid is None else _check_grid(avoid)
     if keep_out.shape != shape:
         raise ValueError(f"avoid must have the grid's shape {shape}, got {keep_out.shape}")
-    ws = _workspace(blocked.size)
+    ws = _workspace(blocked.size, 1)
     exit_cell, cost, used = _escape(
         blocked,
         keep_out,
@@ -337,6 +372,8 @@ def escape(
         _OFFSETS,
         _STEP_COSTS,
         blocked.size if max_expansions is None else int(max_expansions),
+        False,
+        1.0,
         *ws.arrays(),
         ws.next_call(),
     )
@@ -350,7 +387,7 @@ def escape(
 def astar(
     blocked: np.ndarray,
     start: tuple[int, int, int],
-    goal: tuple[int, int, int],
+    goal: tuple[int, int, int] | np.ndarray,
     *,
     cell_m: float = 1.0,
     max_expansions: int | None = None,
@@ -361,19 +398,22 @@ def astar(
         blocked: (nx, ny, nz) bool, True where a cell may not be entered.
         start: start cell; if it is blocked the path first leaves the blocked region by the
             cheapest way out (see ``escape``).
-        goal: goal cell; a blocked goal cannot be reached.
+        goal: the goal cell, or a (K, 3) array of goal cells: the path ends at the cheapest
+            free one to reach. Blocked goal cells cannot be reached.
         cell_m: cell edge length; scales ``cost`` only.
         max_expansions: search budget in expanded cells (default: one per cell, which never
             truncates a consistent A*).
 
     Returns:
-        The path and its cost, or None when the goal is unreachable within the budget.
+        The path and its cost, or None when no goal is reachable within the budget.
     """
     blocked = _check_grid(blocked)
     shape = blocked.shape
     s = _flat(start, shape, "start")
-    t = _flat(goal, shape, "goal")
-    if blocked.flat[t]:
+    goal_cells = np.asarray(goal, dtype=np.int64).reshape(-1, 3)
+    goals = np.array([_flat(c, shape, "goal") for c in goal_cells], dtype=np.int64)
+    goals = goals[~blocked.flat[goals]]
+    if goals.size == 0:
         return None
     budget = blocked.size if max_expansions is None else int(max_expansions)
     lead = None
@@ -385,10 +425,87 @@ def astar(
         s = int(np.ravel_multi_index(tuple(lead.path[-1]), shape))
     ws = _workspace(blocked.size)
     end, leg_cost, used = _search(
-        blocked, s, t, _OFFSETS, _STEP_COSTS, budget, *ws.arrays(), ws.next_call()
-    )
+        blocked, np.array([s]), np.zeros(1), goals, _OFFSETS, _STEP_COSTS, budget,
+        *ws.arrays(), ws.next_call(),
+    )  # fmt: skip
     if end < 0:
         return None
-    leg = np.stack(np.unravel_index(_trace(ws.parent, t), shape), axis=1).astype(np.int64)
+    leg = np.stack(np.unravel_index(_trace(ws.parent, end), shape), axis=1).astype(np.int64)
     rest = PlanResult(path=leg, cost=leg_cost * cell_m, expansions=used)
     return rest if lead is None else lead.followed_by(rest)
+
+
+def plan_through(
+    blocked: np.ndarray,
+    sources: np.ndarray,
+    source_costs: np.ndarray,
+    goal: np.ndarray,
+    *,
+    cell_m: float = 1.0,
+    avoid: np.ndarray | None = None,
+    escape_weight: float = 1.0,
+    max_expansions: int | None = None,
+) -> PlanResult | None:
+    """The cheapest path that leaves the blocked region from ``sources`` and reaches ``goal``.
+
+    Two legs in one optimum: a way out through blocked cells (never entering ``avoid``, each
+    step costing ``escape_weight`` times its length, so long ways out are discouraged) to any
+    free cell bordering the region, then A* through free cells. Choosing the exit for the
+    whole path, not only for the nearest free cell, keeps a drone from leaving into a pocket
+    with no way on when another exit leads to the goal.
+
+    Args:
+        blocked: (nx, ny, nz) bool occupancy.
+        sources: (K, 3) first cells (blocked or free).
+        source_costs: (K,) cost of reaching each source, in metres.
+        goal: (3,) goal cell or (G, 3) goal cells.
+        cell_m: cell edge length in metres.
+        avoid: optional cells the way out must not enter.
+        escape_weight: cost factor (>= 1) of steps inside the blocked region.
+        max_expansions: budget of each leg's search (default: one per cell).
+
+    Returns:
+        The path (``escape_cells`` counts its blocked leading cells) with its true length in
+        metres, or None when no free cell reachable this way connects to a goal.
+    """
+    blocked = _check_grid(blocked)
+    shape = blocked.shape
+    flat_sources = np.array([_flat(c, shape, "source") for c in sources], dtype=np.int64)
+    goals = np.array(
+        [_flat(c, shape, "goal") for c in np.asarray(goal, dtype=np.int64).reshape(-1, 3)],
+        dtype=np.int64,
+    )
+    goals = goals[~blocked.flat[goals]]
+    if goals.size == 0:
+        return None
+    keep_out = np.zeros(shape, dtype=np.bool_) if avoid is None else _check_grid(avoid)
+    budget = blocked.size if max_expansions is None else int(max_expansions)
+    out = _workspace(blocked.size, 1)
+    call = out.next_call()
+    _, _, used = _escape(
+        blocked, keep_out, flat_sources, np.asarray(source_costs, dtype=np.float64) / cell_m,
+        _OFFSETS, _STEP_COSTS, budget, True, float(escape_weight), *out.arrays(), call,
+    )  # fmt: skip
+    reached = (out.seen == call) & ~blocked.ravel()
+    exits = np.flatnonzero(reached)
+    if exits.size == 0:
+        return None
+    ws = _workspace(blocked.size)
+    end, _, more = _search(
+        blocked, exits, out.g[exits].copy(), goals, _OFFSETS, _STEP_COSTS, budget,
+        *ws.arrays(), ws.next_call(),
+    )  # fmt: skip
+    if end < 0:
+        return None
+    rest = _trace(ws.parent, end)
+    lead = _trace(out.parent, rest[0])
+    flat_path = np.concatenate([lead[:-1], rest])
+    path = np.stack(np.unravel_index(flat_path, shape), axis=1).astype(np.int64)
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+    offset = float(np.asarray(source_costs, dtype=float)[flat_sources == flat_path[0]][0])
+    return PlanResult(
+        path=path,
+        cost=offset + float(steps) * cell_m,
+        expansions=used + more,
+        escape_cells=len(lead) - 1,
+    )

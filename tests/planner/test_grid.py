@@ -37,7 +37,7 @@ def test_incremental_occupancy_equals_brute_force():
         occupancy.set(np.array([i]), np.array([new]))
         radii[i] = new
     np.testing.assert_array_equal(occupancy.blocked, brute_force_blocked(grid, centres, radii))
-    cores = radii - grid.margin_m
+    cores = radii - 0.5 * grid.margin_m
     np.testing.assert_array_equal(
         occupancy.core_blocked,
         brute_force_blocked(grid, centres, np.where(cores >= 0, cores, np.nan)),

@@ -234,3 +234,38 @@ def test_escape_never_enters_avoided_cells():
     avoid[3, :, 0] = True
     avoid[2, 0, 0] = avoid[2, 5, 0] = avoid[1, 0, 0] = avoid[1, 5, 0] = True
     assert escape(blocked, np.array([(2, 2, 0)]), np.zeros(1), avoid=avoid) is None
+
+
+def test_plan_through_picks_the_exit_that_leads_on_not_the_nearest():
+    from navsim.planner.search import escape, plan_through
+
+    picture = """
+        ##########
+        #.bbbbb...
+        ##########
+        """
+    rows = [line.strip() for line in picture.strip().splitlines()]
+    blocked = np.array([[c != "." for c in row] for row in rows])[:, :, None]
+    avoid = np.array([[c == "#" for c in row] for row in rows])[:, :, None]
+    start = np.array([(1, 3, 0)])
+    # the nearest free cell is the dead end (1, 1), two steps away
+    assert cells(escape(blocked, start, np.zeros(1), avoid=avoid).path)[-1] == (1, 1, 0)
+    result = plan_through(blocked, start, np.zeros(1), np.array([1, 9, 0]), avoid=avoid)
+    assert cells(result.path) == [(1, y, 0) for y in range(3, 10)]
+    assert result.escape_cells == 4 and result.cost == pytest.approx(6.0)
+    # a heavier escape weight changes the choice, never the reported length
+    weighted = plan_through(
+        blocked, start, np.zeros(1), np.array([1, 9, 0]), avoid=avoid, escape_weight=3.0
+    )
+    assert weighted.cost == pytest.approx(6.0)
+    avoid[1, 6, 0] = True  # the way on is cut: no plan
+    assert plan_through(blocked, start, np.zeros(1), np.array([1, 9, 0]), avoid=avoid) is None
+
+
+def test_astar_to_a_goal_region_reaches_its_nearest_free_cell():
+    blocked = np.zeros((6, 6, 1), dtype=bool)
+    goals = np.array([(5, 5, 0), (5, 2, 0), (2, 5, 0)])
+    blocked[5, 2, 0] = True  # the nearest goal cell is blocked: the next nearest wins
+    result = astar(blocked, (0, 0, 0), goals)
+    assert cells(result.path)[-1] == (2, 5, 0)
+    assert result.cost == pytest.approx(2 * R2 + 3)
