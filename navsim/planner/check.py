@@ -750,7 +750,15 @@ def check_query(
     occupancy = Occupancy(grid, world.centres_m)
     occupancy.set(np.arange(world.n_objects), radii + grid.margin_m)
     budget = scenario.planner.max_expansions or None
-    plan = plan_path(occupancy, start, goal, world.centres_m, max_expansions=budget)
+    plan = plan_path(
+        occupancy,
+        start,
+        goal,
+        world.centres_m,
+        goal_radius_m=scenario.world.goal_radius_m,
+        escape_weight=scenario.planner.escape_weight,
+        max_expansions=budget,
+    )
     astar_s = time.perf_counter() - tic
 
     astar_valid, escape, min_gap, astar_length = None, False, math.nan, math.nan
