@@ -13,6 +13,12 @@ TRUE_CLASSES: tuple[str, ...] = ("id", "ood", "bg")
 """The simulator's ground-truth classes, in the row order of every confusion matrix."""
 
 
+INTEGRATORS = ("rk4", "euler")
+"""MuJoCo integrators a scenario may choose: RK4 reproduces p + v t + a t^2 / 2 exactly under a
+held acceleration; MuJoCo's semi-implicit Euler is about three times cheaper per step and
+overshoots that displacement by a h t / 2 (5 mm per 0.2 s step at full acceleration)."""
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     """The flight volume, the mission and the object population."""
@@ -45,6 +51,7 @@ class DroneConfig:
     max_speed_mps: float = 4.0  # paper
     radius_m: float = 0.25  # default: collision sphere
     physics_timestep_s: float = 0.02  # default: must divide dt_s
+    integrator: str = "rk4"  # default: "rk4" (exact for a held acceleration) or "euler"
 
     @property
     def substeps(self) -> int:
@@ -62,6 +69,10 @@ class DroneConfig:
         for name in ("dt_s", "max_accel_mps2", "max_speed_mps", "radius_m", "physics_timestep_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"drone.{name} must be positive, got {getattr(self, name)}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(
+                f"drone.integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
+            )
         _ = self.substeps
 
 

@@ -1,9 +1,10 @@
 """The world built into a MuJoCo model, and the drone stepped through it.
 
 The drone is one body on three slide joints (x, y, z) driven by force actuators, gravity off,
-integrated with RK4: under a force held constant over a control step, RK4 reproduces the
-double integrator p + v t + a t^2 / 2 exactly (up to rounding), so the physics is the paper's
-dynamics and MuJoCo adds the contacts. Object geoms are static children of the world body;
+integrated with RK4 by default: under a force held constant over a control step, RK4
+reproduces the double integrator p + v t + a t^2 / 2 exactly (up to rounding), so the physics
+is the paper's dynamics and MuJoCo adds the contacts (``drone.integrator = "euler"`` trades
+that exactness for speed). Object geoms are static children of the world body;
 background geoms have no collision bits, so only id/ood objects can be hit.
 """
 
@@ -33,7 +34,10 @@ def build_model(world: World, drone: DroneConfig) -> mujoco.MjModel:
     spec.modelname = "navsim"
     spec.option.gravity = [0.0, 0.0, 0.0]
     spec.option.timestep = drone.physics_timestep_s
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    spec.option.integrator = {
+        "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+        "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    }[drone.integrator]
     body = spec.worldbody.add_body(name="drone")
     for axis, name in zip(np.eye(3), ("x", "y", "z")):
         body.add_joint(name=f"slide_{name}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis)

@@ -54,3 +54,20 @@ def test_background_objects_do_not_collide():
     record, physics = _fly_straight_into(BG)
     assert record.contact_substep == -1
     assert physics.position_m[0] > 12.0
+
+
+def test_semi_implicit_euler_overshoots_by_its_known_first_order_term():
+    drone = DroneConfig(integrator="euler")
+    physics = Physics(make_world([]), drone)
+    physics.reset(np.zeros(3))
+    accel = np.array([2.0, 0.0, 0.0])
+    for _ in range(10):
+        record = physics.step(accel)
+    t, h = 10 * drone.dt_s, drone.physics_timestep_s
+    # p_n = a h^2 n (n + 1) / 2 = a t^2 / 2 + a h t / 2
+    assert record.positions_m[-1, 0] == pytest.approx(0.5 * 2.0 * t**2 + 0.5 * 2.0 * h * t)
+
+
+def test_unknown_integrator_is_rejected():
+    with pytest.raises(ValueError, match="integrator"):
+        DroneConfig(integrator="verlet")

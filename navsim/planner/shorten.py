@@ -2,10 +2,13 @@
 
 A waypoint is skipped when the straight segment from the last kept waypoint to the next one
 keeps at least the blocking radius (clearance + radius + margin, the spheres that block voxels)
-from every believed object. Consecutive waypoints are always kept as a fallback: they come from
-adjacent free cells and so already lie in the continuous free space. Shortening therefore never
-leaves the free space the voxels guarantee, and where it cuts a corner it keeps the margin as
-room for the tracking controller.
+from every believed object. Consecutive waypoints are always kept as a fallback. Between two
+centres of adjacent free cells the straight step lies in the union of the two cells' boxes
+(each of whose points keeps clearance + radius), so it lies in the continuous free space; the
+first segment (from the drone's own position) and the last (to the goal point) start or end off
+a cell centre and carry no such proof, though the margin covers them in practice (the OMPL check
+validates every plan). Where shortening cuts a corner it keeps the margin as room for the
+tracking controller.
 """
 
 from __future__ import annotations
