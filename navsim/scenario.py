@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import tomllib
 import types
 import typing
@@ -143,15 +144,10 @@ def load_scenario(path: str | Path) -> ScenarioFile:
         if key not in SWEEP_KEYS:
             fail(f"sweep.{key}", f"unknown key (expected one of {', '.join(sorted(SWEEP_KEYS))})")
     objects = sweep.get("objects", [15, 30, 60])
-    if (
-        not isinstance(objects, list)
-        or not objects
-        or not all(_is_int(n) and n >= 0 for n in objects)
-    ):
-        fail("sweep.objects", f"expected a non-empty list of integers >= 0, got {objects!r}")
+    problem = _grid_problem(objects, sweep.get("seeds", 10))
+    if problem is not None:
+        fail(f"sweep.{problem[0]}", problem[1])
     seeds = sweep.get("seeds", 10)
-    if not _is_int(seeds) or seeds < 1:
-        fail("sweep.seeds", f"expected an integer >= 1, got {seeds!r}")
 
     agent_table = data.get("agents")
     if not isinstance(agent_table, dict) or not agent_table:
@@ -204,7 +200,15 @@ def with_overrides(
                 f"--agents: {', '.join(unknown)} not in {spec.path} "
                 f"(its agents: {', '.join(spec.agents)})"
             )
+        if not agents or len(set(agents)) != len(agents):
+            raise ScenarioError(f"--agents: expected one or more distinct names, got {agents!r}")
         run_agents = tuple(agents)
+    problem = _grid_problem(
+        list(objects) if objects is not None else list(spec.objects),
+        seeds if seeds is not None else spec.seeds,
+    )
+    if problem is not None:
+        raise ScenarioError(f"--{problem[0]}: {problem[1]}")
     return replace(
         spec,
         run_agents=run_agents,
@@ -244,7 +248,7 @@ def _coerce(value: object, hint: object, field: str, fail) -> object:
             fail(field, f"expected an integer, got {value!r}")
         return value
     if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
             fail(field, f"expected a number, got {value!r}")
         return float(value)
     if hint is str:
@@ -262,6 +266,24 @@ def _coerce(value: object, hint: object, field: str, fail) -> object:
                 continue
             return _coerce(value, arg, field, fail)
     fail(field, f"unsupported value {value!r}")
+
+
+def _grid_problem(objects: object, seeds: object) -> tuple[str, str] | None:
+    """(field, problem) for an invalid N list or seed count, else None.
+
+    N values must be distinct: a repeated N would run (and count) its episodes twice.
+    """
+    if (
+        not isinstance(objects, list)
+        or not objects
+        or not all(_is_int(n) and n >= 0 for n in objects)
+    ):
+        return "objects", f"expected a non-empty list of integers >= 0, got {objects!r}"
+    if len(set(objects)) != len(objects):
+        return "objects", f"expected distinct N values, got {objects!r}"
+    if not _is_int(seeds) or seeds < 1:
+        return "seeds", f"expected an integer >= 1, got {seeds!r}"
+    return None
 
 
 def _is_int(value: object) -> bool:

@@ -58,6 +58,44 @@ class StoreMismatch(ValueError):
     """The output folder holds results of a different scenario."""
 
 
+def check_folder(folder: str | Path, scenario_hash: str) -> None:
+    """Refuse an output folder that holds another scenario's results; writes nothing.
+
+    A folder without a store, or whose store holds no scenario yet, is accepted. Call it before
+    announcing a sweep, so that a refusal is the only thing the user sees.
+
+    Raises:
+        StoreMismatch: the folder's store holds results of another scenario, or its
+            ``results.sqlite`` is not a navsim results store.
+    """
+    folder = Path(folder)
+    path = folder / DB_NAME
+    if not path.is_file():
+        return
+    try:
+        db = sqlite3.connect(path)
+        try:
+            tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master")}
+            manifest = (
+                dict(db.execute("SELECT key, value FROM manifest").fetchall())
+                if "manifest" in tables
+                else {}
+            )
+        finally:
+            db.close()
+    except sqlite3.DatabaseError as exc:
+        raise StoreMismatch(
+            f"{path}: not a navsim results store ({exc}): choose another --out"
+        ) from None
+    held = manifest.get("scenario_hash")
+    if held is not None and held != scenario_hash:
+        raise StoreMismatch(
+            f"{folder}: holds results of scenario {manifest.get('scenario_name')!r} "
+            f"(hash {held[:12]}); this scenario differs (hash {scenario_hash[:12]}): "
+            "choose another --out"
+        )
+
+
 def package_versions() -> dict[str, str]:
     """Versions of navsim and the packages that decide its numbers."""
     names = ["navsim-openset", "numpy", "scipy", "mujoco", "numba", "pandas", "joblib"]
@@ -100,6 +138,8 @@ class ResultStore:
         self.path = self.folder / DB_NAME
         if scenario_hash is None and not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no results store here")
+        if scenario_hash is not None:
+            check_folder(self.folder, scenario_hash)
         self.folder.mkdir(parents=True, exist_ok=True)
         self._db = sqlite3.connect(self.path)
         self._db.execute("PRAGMA journal_mode=WAL")
@@ -111,17 +151,9 @@ class ResultStore:
         )
         self._db.execute("CREATE TABLE IF NOT EXISTS manifest (key TEXT PRIMARY KEY, value TEXT)")
         self._db.commit()
-        manifest = self.manifest()
         if scenario_hash is None:
             return
-        held = manifest.get("scenario_hash")
-        if held is not None and held != scenario_hash:
-            raise StoreMismatch(
-                f"{self.folder}: holds results of scenario {manifest.get('scenario_name')!r} "
-                f"(hash {held[:12]}); this scenario differs (hash {scenario_hash[:12]}): "
-                "choose another --out"
-            )
-        if held is None:
+        if "scenario_hash" not in self.manifest():
             self._set_manifest(
                 scenario_hash=scenario_hash,
                 scenario_text=scenario_text,

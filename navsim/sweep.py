@@ -17,6 +17,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import joblib
 import numpy as np
@@ -25,10 +26,22 @@ from navsim.agents import Agent
 from navsim.config import Scenario
 from navsim.episode import ground_truth_plan, run_episode
 from navsim.scenario import ScenarioFile
-from navsim.store import ResultStore
+from navsim.store import ResultStore, check_folder
 from navsim.world import generate_world
 
+if TYPE_CHECKING:
+    from distributed import Client
+
 BACKENDS = ("loky", "dask")
+DASK_CONNECT_TIMEOUT_S = 30.0
+"""How long to try reaching a Dask scheduler before giving up (distributed's own default)."""
+
+
+class BackendError(RuntimeError):
+    """The backend cannot run the sweep (Dask not installed, no scheduler at the address).
+
+    Raised before anything is written; the message is one line.
+    """
 
 
 @dataclass(frozen=True)
@@ -115,12 +128,49 @@ def run_sweep(
         scheduler: the Dask scheduler address, e.g. "tcp://127.0.0.1:8786".
         progress: show a progress bar on stderr.
         command: the command line, recorded in the manifest.
+
+    Raises:
+        StoreMismatch: ``folder`` holds another scenario's results (nothing is written).
+        BackendError: Dask is not installed or no scheduler answers at ``scheduler`` within
+            ``DASK_CONNECT_TIMEOUT_S`` (nothing is written).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend == "dask" and not scheduler:
         raise ValueError("the dask backend needs --scheduler ADDRESS")
     scenario_hash = spec.content_hash
+    check_folder(folder, scenario_hash)
+    client = _dask_client(scheduler) if backend == "dask" else None
+    try:
+        return _run(spec, folder, scenario_hash, jobs, client, progress, command)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _dask_client(scheduler: str) -> Client:
+    try:
+        from distributed import Client
+    except ImportError:
+        raise BackendError(
+            "the dask backend needs dask[distributed]: pip install 'navsim-openset[dask]'"
+        ) from None
+    try:
+        return Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise BackendError(f"--scheduler {scheduler}: cannot connect: {first}") from None
+
+
+def _run(
+    spec: ScenarioFile,
+    folder: str | Path,
+    scenario_hash: str,
+    jobs: int | None,
+    client: Client | None,
+    progress: bool,
+    command: str,
+) -> SweepOutcome:
     store = ResultStore(
         folder,
         scenario_hash=scenario_hash,
@@ -136,7 +186,7 @@ def run_sweep(
     interrupted = False
     bar = _progress_bar(len(todo), progress)
     try:
-        for row in _execute(spec, scenario_hash, todo, jobs, backend, scheduler):
+        for row in _execute(spec, scenario_hash, todo, jobs, client):
             store.put(row)
             ran += 1
             errors += row["status"] != "ok"
@@ -164,19 +214,17 @@ def _execute(
     scenario_hash: str,
     todo: list[Cell],
     jobs: int | None,
-    backend: str,
-    scheduler: str | None,
+    client: Client | None,
 ) -> Iterator[dict]:
+    """Rows of ``todo`` as they finish: on the Dask ``client``'s cluster, else local processes."""
     if not todo:
         return
     tasks = (
         joblib.delayed(run_cell)(spec.scenario, scenario_hash, spec.agents[c.agent], c)
         for c in todo
     )
-    if backend == "dask":
-        from distributed import Client
-
-        with Client(scheduler), joblib.parallel_config(backend="dask"):
+    if client is not None:
+        with joblib.parallel_config(backend="dask", client=client):
             yield from joblib.Parallel(return_as="generator_unordered")(tasks)
         return
     n_jobs = jobs or os.cpu_count() or 1
