@@ -33,6 +33,10 @@ class WorldConfig:
     def __post_init__(self) -> None:
         if len(self.size_m) != 3 or min(self.size_m) <= 0:
             raise ValueError(f"world.size_m must be three positive lengths, got {self.size_m}")
+        if not self.goal_radius_m > 0:
+            raise ValueError(f"world.goal_radius_m must be positive, got {self.goal_radius_m}")
+        if self.max_redraws < 1:
+            raise ValueError(f"world.max_redraws must be >= 1, got {self.max_redraws}")
         lo, hi = self.radius_range_m
         if not 0 < lo <= hi:
             raise ValueError(f"world.radius_range_m must satisfy 0 < lo <= hi, got {(lo, hi)}")
@@ -85,6 +89,18 @@ class PerceptionConfig:
     redraw_angle_deg: float = 25.0  # paper
     remember_out_of_range: bool = True  # default: a label outlives the object leaving range
 
+    def __post_init__(self) -> None:
+        if not self.range_m > 0:
+            raise ValueError(f"perception.range_m must be positive, got {self.range_m}")
+        if not self.redraw_distance_m > 0:
+            raise ValueError(
+                f"perception.redraw_distance_m must be positive, got {self.redraw_distance_m}"
+            )
+        if not 0 < self.redraw_angle_deg <= 180:
+            raise ValueError(
+                f"perception.redraw_angle_deg must be in (0, 180], got {self.redraw_angle_deg}"
+            )
+
 
 @dataclass(frozen=True)
 class PlannerConfig:
@@ -96,6 +112,17 @@ class PlannerConfig:
     corner_speed_mps: float = 1.0  # default: speed through a right-angle corner
     speed_gain: float = 1.0  # default: fraction of the velocity error removed per step
     escape_weight: float = 2.0  # default: cost factor of steps through blocked cells
+
+    def __post_init__(self) -> None:
+        for name in ("cell_m", "lookahead_m", "corner_speed_mps"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"planner.{name} must be positive, got {getattr(self, name)}")
+        if self.max_expansions < 0:
+            raise ValueError(f"planner.max_expansions must be >= 0, got {self.max_expansions}")
+        if not 0 < self.speed_gain <= 1:
+            raise ValueError(f"planner.speed_gain must be in (0, 1], got {self.speed_gain}")
+        if not self.escape_weight >= 1:
+            raise ValueError(f"planner.escape_weight must be >= 1, got {self.escape_weight}")
 
     @property
     def margin_m(self) -> float:
@@ -119,8 +146,10 @@ class ScoringConfig:
         for name in ("zone_id_m", "zone_ood_m"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"scoring.{name} must be >= 0, got {getattr(self, name)}")
-        if not self.time_limit_s > 0:
-            raise ValueError(f"scoring.time_limit_s must be positive, got {self.time_limit_s}")
+        if not 0 < self.time_limit_s < math.inf:
+            raise ValueError(
+                f"scoring.time_limit_s must be positive and finite, got {self.time_limit_s}"
+            )
 
 
 @dataclass(frozen=True)

@@ -71,3 +71,22 @@ def test_different_seeds_give_different_worlds():
 def test_negative_object_count_is_rejected():
     with pytest.raises(ValueError, match=">= 0"):
         generate_world(WorldConfig(), ScoringConfig(), -1, seed=0)
+
+
+@pytest.mark.parametrize(
+    ("section", "field", "value"),
+    [
+        ("PerceptionConfig", "range_m", 0.0),
+        ("PerceptionConfig", "redraw_angle_deg", 200.0),
+        ("PlannerConfig", "cell_m", 0.0),
+        ("PlannerConfig", "max_expansions", -1),
+        ("PlannerConfig", "escape_weight", 0.5),
+        ("ScoringConfig", "time_limit_s", float("inf")),
+        ("WorldConfig", "goal_radius_m", 0.0),
+    ],
+)
+def test_config_sections_reject_out_of_range_values(section, field, value):
+    import navsim.config as config
+
+    with pytest.raises(ValueError, match=field):
+        getattr(config, section)(**{field: value})
