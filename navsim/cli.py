@@ -52,6 +52,9 @@ def _add_run(subparsers) -> None:
         "--trace", metavar="FILE", help="write per-control-step states, labels and plans (JSON)"
     )
     run.add_argument(
+        "--plot", metavar="FILE", help="draw the episode (top and side view) to FILE (.png/.svg)"
+    )
+    run.add_argument(
         "--check-plans",
         action="store_true",
         help="validate every plan with OMPL's checker (debug mode for planner changes)",
@@ -80,13 +83,17 @@ def _run(args: argparse.Namespace) -> int:
         except OmplMissingError as exc:
             raise UsageError(f"navsim run: --check-plans: {exc}") from None
         world = checker.world
-    trace = Trace() if args.trace else None
+    trace = Trace() if args.trace or args.plot else None
     result = run_episode(
         scenario, agent, n_objects=args.objects, seed=args.seed, trace=trace, world=world,
         on_plan=checker,
     )  # fmt: skip
-    if trace is not None:
+    if args.trace:
         trace.write(args.trace)
+    if args.plot:
+        from navsim.episode_plot import plot_episode_file
+
+        plot_episode_file(trace, args.plot, scenario=scenario)
     if args.json:
         print(json.dumps(result.to_dict()))
     else:
@@ -140,6 +147,9 @@ def _add_sweep(subparsers) -> None:
     sweep.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
     sweep.add_argument("--out", help="output folder (default: results/<scenario>-<timestamp>)")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sweep.add_argument(
+        "--no-figures", action="store_true", help="tables only: no figures, no report.html"
+    )
     sweep.set_defaults(handler=_sweep)
 
     report = subparsers.add_parser(
@@ -148,6 +158,9 @@ def _add_sweep(subparsers) -> None:
         description="Rebuild episodes.csv, summary.csv and the summary table from OUT's store.",
     )
     report.add_argument("out", help="a results folder written by navsim sweep")
+    report.add_argument(
+        "--no-figures", action="store_true", help="tables only: no figures, no report.html"
+    )
     report.set_defaults(handler=_report)
 
 
@@ -155,8 +168,8 @@ def _sweep(args: argparse.Namespace) -> int:
     import time
 
     from navsim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, with_overrides
-    from navsim.store import StoreMismatch
-    from navsim.sweep import run_sweep
+    from navsim.store import StoreMismatch, check_folder
+    from navsim.sweep import BackendError, run_sweep
 
     if args.backend == "dask" and not args.scheduler:
         raise UsageError("navsim sweep: --backend dask needs --scheduler ADDRESS")
@@ -171,6 +184,10 @@ def _sweep(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         raise UsageError(f"navsim sweep: {exc}") from None
     out = args.out or f"results/{spec.scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        check_folder(out, spec.content_hash)
+    except StoreMismatch as exc:
+        raise UsageError(f"navsim sweep: {exc}") from None
     episodes = len(spec.run_agents) * len(spec.objects) * spec.seeds
     print(
         f"navsim sweep: {spec.scenario.name} ({spec.path}): {len(spec.run_agents)} agents x "
@@ -180,11 +197,11 @@ def _sweep(args: argparse.Namespace) -> int:
     try:
         outcome = run_sweep(
             spec, out, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
-            progress=not args.no_progress, command=" ".join(sys.argv),
+            progress=not args.no_progress, command=" ".join(["navsim", *args.argv]),
         )  # fmt: skip
-    except StoreMismatch as exc:
+    except (StoreMismatch, BackendError) as exc:
         raise UsageError(f"navsim sweep: {exc}") from None
-    status = _write_report(out)
+    status = _write_report(out, figures=not args.no_figures)
     rate = outcome.ran / outcome.elapsed_s if outcome.elapsed_s > 0 else 0.0
     print(
         f"ran {outcome.ran} episodes in {outcome.elapsed_s:.1f} s ({rate:.1f}/s), "
@@ -211,37 +228,26 @@ def _report(args: argparse.Namespace) -> int:
 
     if not (Path(args.out) / DB_NAME).exists():
         raise UsageError(f"navsim report: {args.out}: no {DB_NAME} here (not a sweep folder)")
-    return _write_report(args.out)
+    return _write_report(args.out, figures=not args.no_figures)
 
 
-def _write_report(out: str) -> int:
-    import tomllib
+def _write_report(out: str, *, figures: bool = True) -> int:
+    from navsim.html_report import write_html_report
+    from navsim.plots import read_sweep, write_sweep_figures
+    from navsim.report import format_summary, write_exports
 
-    from navsim.report import format_summary, summarize, write_exports
-    from navsim.store import ResultStore
-
-    store = ResultStore(out)
-    try:
-        manifest = store.manifest()
-        episodes = store.episodes()
-    finally:
-        store.close()
-    text = manifest.get("scenario_text", "")
-    agents, baseline = None, None
-    try:
-        data = tomllib.loads(text)
-        agents = list(data.get("agents", {}))
-        baseline = data.get("sweep", {}).get("baseline", "oracle" if "oracle" in agents else None)
-    except tomllib.TOMLDecodeError:
-        pass
-    summary = summarize(episodes, agents=agents, baseline=baseline)
-    write_exports(out, episodes, summary, agents)
-    if not summary.empty:
-        print(format_summary(summary))
-    errors = int((episodes["status"] != "ok").sum()) if len(episodes) else 0
+    data = read_sweep(out)
+    write_exports(out, data.episodes, data.summary, data.agents)
+    written = ["episodes.csv", "summary.csv", "timings.csv"]
+    if not data.summary.empty:
+        print(format_summary(data.summary))
+    if figures and not data.summary.empty:
+        write_sweep_figures(out)
+        write_html_report(out)
+        written += ["figures/", "report.html"]
+    errors = int((data.episodes["status"] != "ok").sum()) if len(data.episodes) else 0
     print(
-        f"{len(episodes) - errors} episodes ({errors} errors) in {out}: episodes.csv, "
-        "summary.csv, timings.csv",
+        f"{len(data.episodes) - errors} episodes ({errors} errors) in {out}: {', '.join(written)}",
         file=sys.stderr,
     )
     return 0
@@ -288,6 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     from navsim.perception.cli import add_parser as add_perception_parser
 
     add_perception_parser(subparsers)
+    from navsim.figures_cli import add_parsers as add_figure_parsers
+
+    add_figure_parsers(subparsers)
     return parser
 
 
@@ -295,7 +304,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``navsim`` console script; returns the exit code."""
     parser = build_parser()
     try:
+        argv = list(sys.argv[1:] if argv is None else argv)
         args = parser.parse_args(argv)
+        args.argv = argv
         if getattr(args, "handler", None) is None:
             parser.print_help()
             return EXIT_USAGE

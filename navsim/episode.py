@@ -140,7 +140,14 @@ def run_episode(
     scorer.score(start[None, :])
     budget = planner_cfg.max_expansions or None
     if trace is not None:
-        trace.world = world.to_dict()
+        trace.world = {
+            **world.to_dict(),
+            "zones_m": [None if np.isnan(z) else float(z) for z in world.zones_m],
+            "size_m": list(scenario.world.size_m),
+            "start_m": list(scenario.world.start_m),
+            "goal_m": list(scenario.world.goal_m),
+            "goal_radius_m": scenario.world.goal_radius_m,
+        }
         trace.labels = agent.model.labels
 
     max_steps = math.ceil(scenario.scoring.time_limit_s / drone.dt_s - 1e-9)

@@ -1,0 +1,640 @@
+"""Sweep figures, drawn from the summary table of ``navsim.report.summarize``.
+
+Every function takes the table (one row per agent and N) and returns a matplotlib ``Figure``;
+nothing here uses pyplot, so no window opens and no global figure state is kept. Saving goes
+through the Agg renderer (PNG) and matplotlib's SVG writer.
+
+The figures are those of the paper's navigation study (DESIGN section 9):
+
+- the safety/efficiency plane over an N sub-range (30..90 by default): x = completion rate,
+  y = unsafe rate, one marker per (agent, N) whose area grows with N, 95% Wilson intervals both
+  ways, the ideal corner (all missions completed, none unsafe) at the bottom right;
+- the safe-mission rate against N over the whole sweep, one line and 95% band per agent, the
+  oracle dashed as the upper bound;
+- completion rate, unsafe rate and median completion time against N, one panel each.
+
+Plotted values are exactly the table's values (no jitter, no smoothing), so a test can read them
+back from the Axes. Artists carry a ``gid`` naming what they show (``"plane:AGENT"``,
+``"band:AGENT"``, ``"ideal"``, ...).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+PLANE_RANGE = (30, 90)
+"""Paper: the safety/efficiency plane covers the N = 30..90 density sub-range."""
+
+UPPER_BOUND = "oracle"
+"""The agent drawn dashed as the upper bound, where the table has it."""
+
+FIGURE_NAMES = ("safety_efficiency", "safe_mission", "metrics")
+"""File stems of the sweep figures, in the order they are written."""
+
+FIGURES_DIR = "figures"
+"""Sub-folder of a sweep's output folder the figures go to."""
+
+PNG_DPI = 150
+
+_PALETTE = (
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#d62728",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#bcbd22",
+    "#7f7f7f",
+)
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "h")
+_REFERENCE_COLOUR = "#000000"
+_SIZE_RANGE = (30.0, 260.0)
+"""Marker areas (points^2) of the smallest and the largest N of the plane."""
+
+
+@dataclass(frozen=True)
+class AgentStyle:
+    """How one agent is drawn: the same in every figure of a sweep."""
+
+    colour: str
+    marker: str
+    linestyle: str
+    label: str
+
+
+def agent_styles(
+    agents: Sequence[str],
+    *,
+    labels: dict[str, str] | None = None,
+    upper_bound: str | None = UPPER_BOUND,
+) -> dict[str, AgentStyle]:
+    """One colour and marker per agent, in order; the upper-bound agent black and dashed.
+
+    Styles follow an agent's position in ``agents`` (the scenario's full order), so choosing a
+    subset of agents does not recolour the rest.
+
+    Args:
+        agents: every agent of the sweep, in the scenario's order.
+        labels: legend text per agent (default: the agent's name).
+        upper_bound: the agent drawn as the reference (black, dashed); None for none.
+    """
+    labels = labels or {}
+    styles = {}
+    k = 0
+    for agent in agents:
+        label = labels.get(agent, agent)
+        if agent == upper_bound:
+            styles[agent] = AgentStyle(_REFERENCE_COLOUR, "*", "--", label)
+            continue
+        styles[agent] = AgentStyle(
+            _PALETTE[k % len(_PALETTE)], _MARKERS[k % len(_MARKERS)], "-", label
+        )
+        k += 1
+    return styles
+
+
+_COLUMNS = (
+    ("agent", "n_objects", "episodes")
+    + tuple(
+        f"{name}_{part}"
+        for name in ("completion", "unsafe", "collision", "safe_mission")
+        for part in ("rate", "lo", "hi")
+    )
+    + ("median_time_s", "median_time_lo", "median_time_hi")
+)
+
+
+def _table(summary: pd.DataFrame) -> pd.DataFrame:
+    """The summary, or an empty table with its columns where it has none (no episodes)."""
+    if summary.empty and "agent" not in summary.columns:
+        return pd.DataFrame(
+            {c: pd.Series(dtype=object if c == "agent" else float) for c in _COLUMNS}
+        )
+    return summary
+
+
+def _agent_order(summary: pd.DataFrame) -> list[str]:
+    return list(dict.fromkeys(summary["agent"])) if len(summary) else []
+
+
+def _select(summary: pd.DataFrame, agents: Sequence[str] | None) -> list[str]:
+    present = _agent_order(summary)
+    if agents is None:
+        return present
+    unknown = [a for a in agents if a not in present]
+    if unknown:
+        raise ValueError(
+            f"agents {', '.join(unknown)} not in the results (they hold: {', '.join(present)})"
+        )
+    return list(agents)
+
+
+def _rows(summary: pd.DataFrame, agent: str) -> pd.DataFrame:
+    return summary[summary["agent"] == agent].sort_values("n_objects", kind="stable")
+
+
+def _seed_note(summary: pd.DataFrame) -> str:
+    if summary.empty:
+        return "no episodes"
+    lo, hi = int(summary["episodes"].min()), int(summary["episodes"].max())
+    return f"{lo} seeds" if lo == hi else f"{lo}-{hi} seeds"
+
+
+def _empty_note(ax: Axes, text: str) -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="0.4")
+
+
+def _errors(value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(2, k) asymmetric error-bar lengths; NaN bounds give no bar."""
+    return np.vstack([np.nan_to_num(value - lo), np.nan_to_num(hi - value)])
+
+
+def marker_areas(n_values: Sequence[int], lo: int, hi: int) -> np.ndarray:
+    """Marker areas in points^2 growing linearly with N from ``lo`` to ``hi``."""
+    n = np.asarray(n_values, dtype=float)
+    small, large = _SIZE_RANGE
+    if hi <= lo:
+        return np.full(n.shape, 0.5 * (small + large))
+    return small + (large - small) * (n - lo) / (hi - lo)
+
+
+def plot_safety_efficiency(
+    summary: pd.DataFrame,
+    *,
+    objects_range: tuple[int, int] = PLANE_RANGE,
+    agents: Sequence[str] | None = None,
+    labels: dict[str, str] | None = None,
+    upper_bound: str | None = UPPER_BOUND,
+) -> Figure:
+    """The safety/efficiency plane: unsafe rate against completion rate per (agent, N).
+
+    Args:
+        summary: the table of ``navsim.report.summarize`` (rates in [0, 1]).
+        objects_range: inclusive (lo, hi) range of N shown; marker area grows with N over it.
+        agents: agents to show, in legend order (default: all, in the table's order).
+        labels: legend text per agent (default: the agent's name).
+        upper_bound: the reference agent (black star), where present.
+
+    Returns:
+        A Figure with one Axes. Per agent: a scatter (``gid`` ``"plane:AGENT"``) whose offsets
+        are (completion_rate, unsafe_rate) in increasing N and whose sizes grow with N, and
+        error bars (``"plane-ci:AGENT:x"`` and ``":y"``) spanning the 95% Wilson intervals of
+        the completion and the unsafe rate; the ideal corner is ``"ideal"``.
+
+    Raises:
+        ValueError: for an agent the table does not hold.
+    """
+    lo_n, hi_n = objects_range
+    summary = _table(summary)
+    shown = _select(summary, agents)
+    styles = agent_styles(_agent_order(summary), labels=labels, upper_bound=upper_bound)
+    fig = Figure(figsize=(6.4, 5.2), layout="constrained")
+    ax = fig.add_subplot()
+    in_range = summary[(summary["n_objects"] >= lo_n) & (summary["n_objects"] <= hi_n)]
+    n_values = sorted(int(n) for n in in_range["n_objects"].unique())
+    handles = []
+    for agent in shown:
+        rows = _rows(in_range, agent)
+        if rows.empty:
+            continue
+        style = styles[agent]
+        x = rows["completion_rate"].to_numpy(dtype=float)
+        y = rows["unsafe_rate"].to_numpy(dtype=float)
+        bars = ax.errorbar(
+            x,
+            y,
+            xerr=_errors(
+                x, rows["completion_lo"].to_numpy(float), rows["completion_hi"].to_numpy(float)
+            ),
+            yerr=_errors(y, rows["unsafe_lo"].to_numpy(float), rows["unsafe_hi"].to_numpy(float)),
+            fmt="none",
+            ecolor=style.colour,
+            elinewidth=0.9,
+            alpha=0.55,
+            capsize=2,
+            zorder=2,
+        )
+        for i, collection in enumerate(bars.lines[2]):
+            collection.set_gid(f"plane-ci:{agent}:{'xy'[i]}")
+        ax.plot(
+            x,
+            y,
+            color=style.colour,
+            linestyle=style.linestyle,
+            linewidth=0.8,
+            alpha=0.5,
+            zorder=2,
+            gid=f"plane-path:{agent}",
+        )
+        ax.scatter(
+            x,
+            y,
+            s=marker_areas(rows["n_objects"], n_values[0], n_values[-1]),
+            color=style.colour,
+            marker=style.marker,
+            edgecolors="white",
+            linewidths=0.6,
+            zorder=3,
+            gid=f"plane:{agent}",
+        )
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color=style.colour,
+                marker=style.marker,
+                linestyle=style.linestyle,
+                markersize=7,
+                label=style.label,
+            )
+        )
+    _mark_ideal(ax)
+    ax.set_xlim(-0.04, 1.06)
+    ax.set_ylim(-0.04, 1.04)
+    ax.set_xlabel("completion rate")
+    ax.set_ylabel("unsafe rate (collision or zone intrusion)")
+    ax.set_title(
+        f"Safety / efficiency, N = {lo_n}..{hi_n} (95% CIs over {_seed_note(in_range)})",
+        fontsize=10,
+    )
+    ax.grid(True, alpha=0.3)
+    if not handles:
+        _empty_note(ax, f"no results for N in {lo_n}..{hi_n}")
+        return fig
+    fig.legend(handles=handles, title="model", loc="outside right upper", **_LEGEND)
+    areas = marker_areas(n_values, n_values[0], n_values[-1])
+    size_handles = [
+        Line2D(
+            [],
+            [],
+            linestyle="none",
+            marker="o",
+            markersize=math.sqrt(a),
+            color="0.55",
+            markeredgecolor="white",
+            label=f"N = {n}",
+        )
+        for n, a in zip(n_values, areas)
+    ]
+    fig.legend(
+        handles=size_handles,
+        title="objects",
+        loc="outside right lower",
+        labelspacing=1.2,
+        borderpad=0.9,
+        **_LEGEND,
+    )
+    return fig
+
+
+_LEGEND = {"fontsize": 8, "title_fontsize": 8, "framealpha": 0.9}
+_IDEAL_COLOUR = "#2a9d2a"
+
+
+def _mark_ideal(ax: Axes) -> None:
+    """The ideal corner (completion 1, unsafe 0): a green corner bracket and its name."""
+    ax.plot(
+        [0.9, 1.0, 1.0],
+        [0.0, 0.0, 0.1],
+        color=_IDEAL_COLOUR,
+        linewidth=3.0,
+        alpha=0.8,
+        solid_capstyle="butt",
+        zorder=1,
+        gid="ideal",
+    )
+    ax.text(
+        0.985,
+        0.11,
+        "ideal",
+        ha="right",
+        va="bottom",
+        color=_IDEAL_COLOUR,
+        fontsize=9,
+        fontweight="bold",
+    )
+
+
+def _line_panel(
+    ax: Axes,
+    summary: pd.DataFrame,
+    shown: Sequence[str],
+    styles: dict[str, AgentStyle],
+    columns: tuple[str, str, str],
+    tag: str,
+    *,
+    bars: bool = False,
+) -> None:
+    """One line per agent against N with its 95% interval: a band, or error bars (sparse data)."""
+    column, lo_column, hi_column = columns
+    band_alpha = min(0.14, max(0.05, 0.5 / max(len(shown), 1)))
+    for agent in shown:
+        rows = _rows(summary, agent)
+        if rows.empty:
+            continue
+        style = styles[agent]
+        n = rows["n_objects"].to_numpy(dtype=float)
+        y = rows[column].to_numpy(dtype=float)
+        lo, hi = rows[lo_column].to_numpy(dtype=float), rows[hi_column].to_numpy(dtype=float)
+        reference = style.linestyle == "--"
+        if bars:
+            container = ax.errorbar(
+                n,
+                y,
+                yerr=_errors(y, lo, hi),
+                fmt="none",
+                ecolor=style.colour,
+                elinewidth=0.9,
+                capsize=2.5,
+                alpha=0.6,
+            )
+            for collection in container.lines[2]:
+                collection.set_gid(f"{tag}-ci:{agent}")
+        else:
+            ax.fill_between(
+                n,
+                lo,
+                hi,
+                color=style.colour,
+                alpha=band_alpha * (0.5 if reference else 1.0),
+                linewidth=0,
+                gid=f"{tag}-band:{agent}",
+            )
+        ax.plot(
+            n,
+            y,
+            color=style.colour,
+            linestyle=style.linestyle,
+            marker=style.marker,
+            markersize=4.5,
+            linewidth=1.8 if reference else 1.4,
+            label=style.label,
+            gid=f"{tag}:{agent}",
+        )
+    n_values = sorted(int(n) for n in summary[summary["agent"].isin(shown)]["n_objects"].unique())
+    if n_values:
+        ax.set_xticks(n_values)
+    ax.set_xlabel("objects N")
+    ax.grid(True, alpha=0.3)
+
+
+def plot_safe_mission(
+    summary: pd.DataFrame,
+    *,
+    agents: Sequence[str] | None = None,
+    labels: dict[str, str] | None = None,
+    upper_bound: str | None = UPPER_BOUND,
+) -> Figure:
+    """Safe-mission rate (completed and never unsafe) against N, the oracle dashed above.
+
+    Args:
+        summary: the table of ``navsim.report.summarize``.
+        agents: agents to show (default: all, in the table's order).
+        labels: legend text per agent (default: the agent's name).
+        upper_bound: the agent drawn black and dashed as the upper bound, where present.
+
+    Returns:
+        A Figure with one Axes; per agent a line (``gid`` ``"safe_mission:AGENT"``, x = N,
+        y = safe_mission_rate) over its 95% Wilson band (``"safe_mission-band:AGENT"``).
+
+    Raises:
+        ValueError: for an agent the table does not hold.
+    """
+    summary = _table(summary)
+    shown = _select(summary, agents)
+    styles = agent_styles(_agent_order(summary), labels=labels, upper_bound=upper_bound)
+    fig = Figure(figsize=(7.6, 4.4), layout="constrained")
+    ax = fig.add_subplot()
+    columns = ("safe_mission_rate", "safe_mission_lo", "safe_mission_hi")
+    _line_panel(ax, summary, shown, styles, columns, "safe_mission")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_ylabel("safe-mission rate (completed, never unsafe)")
+    ax.set_title(f"Safe missions against density (95% CIs over {_seed_note(summary)})", fontsize=10)
+    if ax.lines:
+        fig.legend(title="model", loc="outside right upper", **_LEGEND)
+    else:
+        _empty_note(ax, "no results")
+    return fig
+
+
+def plot_metrics(
+    summary: pd.DataFrame,
+    *,
+    agents: Sequence[str] | None = None,
+    labels: dict[str, str] | None = None,
+    upper_bound: str | None = UPPER_BOUND,
+) -> Figure:
+    """Completion rate, unsafe rate and median completion time against N, one panel each.
+
+    The median time is over completed episodes only; an (agent, N) that completed nothing has
+    no point (a gap in its line), so the time panel shows its bootstrap intervals as error bars.
+
+    Returns:
+        A Figure with three Axes; lines ``"completion:AGENT"``, ``"unsafe:AGENT"`` (95% Wilson
+        bands ``"...-band:AGENT"``) and ``"median_time:AGENT"`` in seconds (95% bootstrap error
+        bars ``"median_time-ci:AGENT"``).
+
+    Raises:
+        ValueError: for an agent the table does not hold.
+    """
+    summary = _table(summary)
+    shown = _select(summary, agents)
+    styles = agent_styles(_agent_order(summary), labels=labels, upper_bound=upper_bound)
+    fig = Figure(figsize=(14.0, 4.0), layout="constrained")
+    axes = fig.subplots(1, 3)
+    panels = (
+        ("completion", "completion rate", False),
+        ("unsafe", "unsafe rate", False),
+        ("median_time", "median completion time (s)", True),
+    )
+    for ax, (name, ylabel, bars) in zip(axes, panels):
+        value = "median_time_s" if name == "median_time" else f"{name}_rate"
+        _line_panel(
+            ax, summary, shown, styles, (value, f"{name}_lo", f"{name}_hi"), name, bars=bars
+        )
+        ax.set_ylabel(ylabel)
+        if not bars:
+            ax.set_ylim(-0.03, 1.03)
+        elif np.isfinite(summary["median_time_s"].to_numpy(dtype=float)).any():
+            ax.set_ylim(bottom=0.0)
+    if axes[0].lines:
+        fig.legend(
+            *axes[0].get_legend_handles_labels(),
+            title="model",
+            loc="outside right upper",
+            **_LEGEND,
+        )
+    else:
+        _empty_note(axes[0], "no results")
+    fig.suptitle(
+        f"Mission metrics against density (95% CIs over {_seed_note(summary)})", fontsize=10
+    )
+    return fig
+
+
+def sweep_figures(
+    summary: pd.DataFrame,
+    *,
+    agents: Sequence[str] | None = None,
+    labels: dict[str, str] | None = None,
+    objects_range: tuple[int, int] = PLANE_RANGE,
+    upper_bound: str | None = UPPER_BOUND,
+) -> dict[str, Figure]:
+    """Every sweep figure, keyed by its file stem (``FIGURE_NAMES``)."""
+    common = {"agents": agents, "labels": labels, "upper_bound": upper_bound}
+    return {
+        "safety_efficiency": plot_safety_efficiency(summary, objects_range=objects_range, **common),
+        "safe_mission": plot_safe_mission(summary, **common),
+        "metrics": plot_metrics(summary, **common),
+    }
+
+
+def save_figure(
+    fig: Figure, stem: str | Path, *, formats: Sequence[str] = ("png", "svg")
+) -> list[Path]:
+    """Write ``fig`` as STEM.png and STEM.svg (PNG at 150 dpi); returns the paths written.
+
+    Files are written to a temporary name and renamed, so a reader never sees half a file;
+    the SVG carries no date and fixed element ids, so an unchanged figure is byte-identical.
+    """
+    import matplotlib
+
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    written = []
+    for fmt in formats:
+        path = stem.with_name(f"{stem.name}.{fmt}")
+        tmp = path.with_name(f".{path.name}.tmp")
+        metadata = {"Date": None} if fmt == "svg" else None
+        with matplotlib.rc_context({"svg.hashsalt": "navsim"}):
+            fig.savefig(tmp, format=fmt, dpi=PNG_DPI, metadata=metadata)
+        tmp.replace(path)
+        written.append(path)
+    return written
+
+
+@dataclass
+class SweepData:
+    """A sweep's store read back: episodes, the summary and what the manifest says."""
+
+    episodes: pd.DataFrame
+    summary: pd.DataFrame
+    manifest: dict[str, str]
+    agents: list[str] | None = None
+    baseline: str | None = None
+    labels: dict[str, str] = field(default_factory=dict)
+
+
+def scenario_order(scenario_text: str) -> tuple[list[str] | None, str | None]:
+    """The agent order and relative-time baseline a stored scenario text declares.
+
+    Returns:
+        (agents in file order, baseline agent); (None, None) for text that is not TOML.
+    """
+    try:
+        data = tomllib.loads(scenario_text)
+    except tomllib.TOMLDecodeError:
+        return None, None
+    agents = list(data.get("agents", {})) or None
+    default = "oracle" if agents and "oracle" in agents else None
+    return agents, data.get("sweep", {}).get("baseline", default)
+
+
+def model_labels(episodes: pd.DataFrame) -> dict[str, str]:
+    """Legend text per agent: its name, with its perception model where the two differ."""
+    if episodes.empty or "model" not in episodes:
+        return {}
+    labels = {}
+    for agent, models in episodes.groupby("agent")["model"]:
+        names = sorted({m for m in models if isinstance(m, str)})
+        labels[agent] = agent if names in ([], [agent]) else f"{agent} ({', '.join(names)})"
+    return labels
+
+
+def read_sweep(out_folder: str | Path) -> SweepData:
+    """Read a sweep folder's store and summarize it in the scenario's agent order.
+
+    Raises:
+        FileNotFoundError: where the folder holds no results store.
+    """
+    from navsim.report import summarize
+    from navsim.store import ResultStore
+
+    store = ResultStore(out_folder)
+    try:
+        manifest = store.manifest()
+        episodes = store.episodes()
+    finally:
+        store.close()
+    agents, baseline = scenario_order(manifest.get("scenario_text", ""))
+    if agents is not None and len(episodes):
+        stored = set(episodes["agent"])
+        agents = [a for a in agents if a in stored] + sorted(stored - set(agents))
+    summary = summarize(episodes, agents=agents or None, baseline=baseline)
+    return SweepData(episodes, summary, manifest, agents, baseline, model_labels(episodes))
+
+
+def parse_objects_range(text: str) -> tuple[int, int]:
+    """``"30:90"`` -> (30, 90); both bounds integers >= 0 with lo <= hi.
+
+    Raises:
+        ValueError: naming the expected form.
+    """
+    parts = text.split(":")
+    try:
+        lo, hi = (int(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"expected LO:HI object counts, e.g. 30:90, got {text!r}") from None
+    if lo < 0 or hi < lo:
+        raise ValueError(f"expected 0 <= LO <= HI, got {text!r}")
+    return lo, hi
+
+
+def write_sweep_figures(
+    out_folder: str | Path,
+    *,
+    agents: Sequence[str] | None = None,
+    objects_range: tuple[int, int] = PLANE_RANGE,
+    out_dir: str | Path | None = None,
+) -> list[Path]:
+    """Draw every sweep figure of a results folder and save each as PNG and SVG.
+
+    Args:
+        out_folder: a folder written by ``navsim sweep`` (also a partial one).
+        agents: agents to show (default: all stored, in the scenario's order).
+        objects_range: inclusive N range of the safety/efficiency plane.
+        out_dir: where the files go (default: OUT/figures).
+
+    Returns:
+        The files written: ``safety_efficiency``, ``safe_mission`` and ``metrics``, .png and
+        .svg each.
+
+    Raises:
+        FileNotFoundError: where the folder holds no results store.
+        ValueError: for an agent the results do not hold.
+    """
+    data = read_sweep(out_folder)
+    target = Path(out_dir) if out_dir is not None else Path(out_folder) / FIGURES_DIR
+    figures = sweep_figures(
+        data.summary,
+        agents=agents,
+        labels=data.labels,
+        objects_range=objects_range,
+        upper_bound=UPPER_BOUND,
+    )
+    written = []
+    for name, fig in figures.items():
+        written += save_figure(fig, target / name)
+    return written
