@@ -7,6 +7,8 @@ import json
 import sys
 from collections.abc import Sequence
 
+from navsim.argtypes import int_list, non_negative_int, positive_int
+
 EXIT_USAGE = 2
 
 
@@ -21,16 +23,6 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return value
-
-
 def _add_run(subparsers) -> None:
     run = subparsers.add_parser(
         "run",
@@ -42,10 +34,10 @@ def _add_run(subparsers) -> None:
     )
     run.add_argument("--agent", default="oracle", help="agent / perception model (default: oracle)")
     run.add_argument(
-        "--objects", type=_non_negative_int, default=60, help="number of objects N (default: 60)"
+        "--objects", type=non_negative_int, default=60, help="number of objects N (default: 60)"
     )
     run.add_argument(
-        "--seed", type=_non_negative_int, default=0, help="episode seed, an integer >= 0"
+        "--seed", type=non_negative_int, default=0, help="episode seed, an integer >= 0"
     )
     run.add_argument("--json", action="store_true", help="print the record as one JSON object")
     run.add_argument(
@@ -104,25 +96,6 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _int_list(text: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers >= 0, got {text!r}"
-        ) from None
-    if not values or any(v < 0 for v in values):
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
-    return values
-
-
-def _positive_int(text: str) -> int:
-    value = _non_negative_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
-
-
 def _add_sweep(subparsers) -> None:
     sweep = subparsers.add_parser(
         "sweep",
@@ -137,9 +110,9 @@ def _add_sweep(subparsers) -> None:
         "scenario", nargs="?", help="scenario TOML file (default: scenarios/paper.toml)"
     )
     sweep.add_argument("--agents", help="comma-separated subset of the scenario's agents")
-    sweep.add_argument("--objects", type=_int_list, help="comma-separated N values, e.g. 15,30")
-    sweep.add_argument("--seeds", type=_positive_int, help="run seeds 0..K-1")
-    sweep.add_argument("--jobs", type=_positive_int, help="worker processes (default: all cores)")
+    sweep.add_argument("--objects", type=int_list, help="comma-separated N values, e.g. 15,30")
+    sweep.add_argument("--seeds", type=positive_int, help="run seeds 0..K-1")
+    sweep.add_argument("--jobs", type=positive_int, help="worker processes (default: all cores)")
     sweep.add_argument(
         "--backend", choices=["loky", "dask"], default="loky",
         help="loky: local processes (default); dask: an existing cluster (--scheduler)",

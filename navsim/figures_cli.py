@@ -12,7 +12,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from navsim.cli import UsageError, _non_negative_int, _positive_int
+from navsim.argtypes import non_negative_int, positive_int
+from navsim.cli import UsageError
 
 if TYPE_CHECKING:
     from navsim.agents import Agent
@@ -63,7 +64,7 @@ def add_parsers(subparsers) -> None:
         "--animate", metavar="FILE.gif", help="also write the belief and the plan over time"
     )
     episode.add_argument(
-        "--frames", type=_positive_int, default=40, help="frames of the GIF (default: 40)"
+        "--frames", type=positive_int, default=40, help="frames of the GIF (default: 40)"
     )
     episode.set_defaults(handler=_plot_episode)
 
@@ -83,11 +84,11 @@ def add_parsers(subparsers) -> None:
     )
     render.add_argument(
         "--frames",
-        type=_positive_int,
+        type=positive_int,
         help="frames over the episode (default: 150, or 1 for .png: the last moment)",
     )
-    render.add_argument("--width", type=_positive_int, default=640, help="pixels (default: 640)")
-    render.add_argument("--height", type=_positive_int, default=480, help="pixels (default: 480)")
+    render.add_argument("--width", type=positive_int, default=640, help="pixels (default: 640)")
+    render.add_argument("--height", type=positive_int, default=480, help="pixels (default: 480)")
     render.add_argument(
         "--fps", type=float, default=25.0, help="frames per second of a video (default: 25)"
     )
@@ -110,9 +111,9 @@ def _episode_arguments(parser: argparse.ArgumentParser) -> None:
         "--agent", default="oracle", help="agent / perception model (default: oracle)"
     )
     parser.add_argument(
-        "--objects", type=_non_negative_int, default=60, help="number of objects N (default: 60)"
+        "--objects", type=non_negative_int, default=60, help="number of objects N (default: 60)"
     )
-    parser.add_argument("--seed", type=_non_negative_int, default=0, help="episode seed, >= 0")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="episode seed, >= 0")
 
 
 def _plot(args: argparse.Namespace) -> int:

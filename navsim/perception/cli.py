@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from navsim.argtypes import non_negative_int, positive_float
 from navsim.cli import EXIT_USAGE, UsageError
 from navsim.config import TRUE_CLASSES
 from navsim.perception import library
@@ -99,12 +100,14 @@ def add_parser(subparsers) -> None:
     )
     build.add_argument(
         "--bootstrap",
-        type=_count,
+        type=non_negative_int,
         default=DEFAULT_BOOTSTRAP,
         metavar="B",
         help=f"resamples for the 95%% intervals, 0 for none (default: {DEFAULT_BOOTSTRAP})",
     )
-    build.add_argument("--seed", type=_count, default=0, help="bootstrap seed (default: 0)")
+    build.add_argument(
+        "--seed", type=non_negative_int, default=0, help="bootstrap seed (default: 0)"
+    )
     build.add_argument(
         "--sample",
         choices=("fixed", "dirichlet"),
@@ -113,7 +116,7 @@ def add_parser(subparsers) -> None:
     )
     build.add_argument(
         "--prior",
-        type=_positive,
+        type=positive_float,
         help=f"Dirichlet concentration per count (default: {DEFAULT_DIRICHLET_PRIOR:g})",
     )
     build.add_argument("--force", action="store_true", help="overwrite an existing --out file")
@@ -143,23 +146,6 @@ def _recall(text: str) -> float:
     value = _number(text)
     if not 0 < value <= 1:
         raise argparse.ArgumentTypeError(f"expected a recall in (0, 1], got {text!r}")
-    return value
-
-
-def _positive(text: str) -> float:
-    value = _number(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
     return value
 
 

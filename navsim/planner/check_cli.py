@@ -10,39 +10,10 @@ import argparse
 import json
 import math
 
+from navsim.argtypes import non_negative_int, positive_float, positive_int
 from navsim.cli import UsageError
 
 EXIT_FAILED = 1
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return value
-
-
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds > 0, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected seconds > 0, got {text!r}")
-    return value
 
 
 def add_parser(subparsers) -> None:
@@ -60,12 +31,10 @@ def add_parser(subparsers) -> None:
             "path is invalid or A* misses a path the voxels must contain."
         ),
     )
-    check.add_argument(
-        "--worlds", type=_positive_int, default=50, help="worlds per N (default: 50)"
-    )
+    check.add_argument("--worlds", type=positive_int, default=50, help="worlds per N (default: 50)")
     check.add_argument(
         "--objects",
-        type=_non_negative_int,
+        type=non_negative_int,
         nargs="+",
         default=[15, 60, 240],
         metavar="N",
@@ -81,14 +50,14 @@ def add_parser(subparsers) -> None:
     )
     check.add_argument(
         "--time-limit",
-        type=_positive_seconds,
+        type=positive_float,
         default=1.0,
         metavar="S",
         help="OMPL's planning time per solve in seconds (default: 1)",
     )
     check.add_argument(
         "--seed",
-        type=_non_negative_int,
+        type=non_negative_int,
         default=0,
         help="first world seed; worlds use seeds SEED .. SEED+K-1 (default: 0)",
     )
