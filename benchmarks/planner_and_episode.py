@@ -2,10 +2,11 @@
 
 Run: python benchmarks/planner_and_episode.py [--maps 10] [--episodes 20]
 
-Maps are the ground-truth occupancy (what the oracle believes once it has seen everything) of
-seeds 0..maps-1 at N = 15, 60 and 240; every map is planned start -> goal by both A*s, which
-must agree on the cost. Episodes are oracle episodes at seeds 0..episodes-1, after one warm-up
-episode (numba's compiled code loaded from cache).
+The maps are the planning problems the oracle really solves: every A* call (from a free start
+cell) of its episodes at seeds 0..maps-1 at N = 15, 60 and 240, with the belief occupancy of
+that moment and the goal region. Each is planned by both A*s, which must agree on the cost.
+Episodes are oracle episodes at seeds 0..episodes-1, after one warm-up episode (numba's
+compiled code loaded from cache).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from navsim.agents import resolve_agent
 from navsim.config import Scenario
 from navsim.episode import run_episode
 from navsim.planner.grid import Occupancy, VoxelGrid
+from navsim.planner.plan import goal_region
 from navsim.planner.search import astar
 from navsim.world import generate_world
 
@@ -34,25 +36,32 @@ OFFSETS = [
 ]
 
 
-def octile(a, b):
-    d = sorted((abs(a[0] - b[0]), abs(a[1] - b[1]), abs(a[2] - b[2])), reverse=True)
+def box_octile(cell, lo, hi):
+    """Octile distance from a cell to the goal cells' bounding box (the compiled A*'s)."""
+    d = sorted(
+        (max(lo[i] - cell[i], 0, cell[i] - hi[i]) for i in range(3)),
+        reverse=True,
+    )
     return math.sqrt(3) * d[2] + math.sqrt(2) * (d[1] - d[2]) + (d[0] - d[1])
 
 
-def heapq_astar(blocked: np.ndarray, start, goal):
-    """Textbook A* with heapq and dicts: the same graph, costs and heuristic."""
-    if blocked[goal]:
+def heapq_astar(blocked: np.ndarray, start, goals):
+    """Textbook A* with heapq and dicts: the same graph, costs, goal set and heuristic."""
+    goals = {tuple(int(v) for v in g) for g in goals if not blocked[tuple(g)]}
+    if not goals:
         return None
+    lo = [min(g[i] for g in goals) for i in range(3)]
+    hi = [max(g[i] for g in goals) for i in range(3)]
     nx, ny, nz = blocked.shape
     free = ~blocked
-    g = {start: 0.0}
+    g_cost = {start: 0.0}
     closed = set()
-    heap = [(octile(start, goal), 0.0, start)]
+    heap = [(box_octile(start, lo, hi), 0.0, start)]
     while heap:
         _, cost, node = heapq.heappop(heap)
         if node in closed:
             continue
-        if node == goal:
+        if node in goals:
             return cost
         closed.add(node)
         x, y, z = node
@@ -63,22 +72,33 @@ def heapq_astar(blocked: np.ndarray, start, goal):
             if not free[nb] or nb in closed:
                 continue
             new = cost + step
-            if new < g.get(nb, math.inf):
-                g[nb] = new
-                heapq.heappush(heap, (new + octile(nb, goal), new, nb))
+            if new < g_cost.get(nb, math.inf):
+                g_cost[nb] = new
+                heapq.heappush(heap, (new + box_octile(nb, lo, hi), new, nb))
     return None
 
 
-def truth_map(scenario: Scenario, n: int, seed: int):
-    world = generate_world(scenario.world, scenario.scoring, n, seed)
+def episode_problems(scenario: Scenario, n: int, seeds: int):
+    """(blocked, start cell, goal cells) of every A* call from a free cell in oracle episodes."""
+    agent = resolve_agent("oracle")
     grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
-    occupancy = Occupancy(grid, world.centres_m)
-    occupancy.set(np.arange(n), world.zones_m + world.radii_m + grid.margin_m)
-    blocked = occupancy.blocked
-    start = grid.cell_of(np.array(scenario.world.start_m))
-    goal = grid.cell_of(np.array(scenario.world.goal_m))
-    blocked[start] = False  # plan from a free start so both A*s solve the same problem
-    return blocked, start, goal
+    goal = np.array(scenario.world.goal_m)
+    goals = goal_region(grid, goal, scenario.world.goal_radius_m)
+    problems = []
+    for seed in range(seeds):
+        world = generate_world(scenario.world, scenario.scoring, n, seed)
+
+        def record(t, plan, inflated, world=world):
+            if plan is None:
+                return
+            occupancy = Occupancy(grid, world.centres_m)
+            occupancy.set(np.arange(world.n_objects), inflated + grid.margin_m)
+            start = grid.cell_of(plan.waypoints_m[0])
+            if not occupancy.blocked[start]:
+                problems.append((occupancy.blocked, start, goals))
+
+        run_episode(scenario, agent, n_objects=n, seed=seed, world=world, on_plan=record)
+    return problems
 
 
 def time_call(fn, repeats):
@@ -98,23 +118,23 @@ def main() -> None:
     scenario = Scenario()
     astar(np.zeros((2, 2, 2), dtype=bool), (0, 0, 0), (1, 1, 1))  # load the compiled code
 
-    print("planner: median ms per plan on the ground-truth maps (same maps, same run)")
-    print(f"{'N':>5} {'maps':>5} {'found':>6} {'numba A*':>10} {'heapq A*':>10} {'ratio':>7}")
+    print("planner: median ms per plan over the oracle's planning problems (same run)")
+    print(f"{'N':>5} {'plans':>6} {'found':>6} {'numba A*':>10} {'heapq A*':>10} {'ratio':>7}")
     for n in (15, 60, 240):
         fast, slow, found = [], [], 0
-        for seed in range(args.maps):
-            blocked, start, goal = truth_map(scenario, n, seed)
-            result = astar(blocked, start, goal)
-            reference = heapq_astar(blocked, start, goal)
+        problems = episode_problems(scenario, n, args.maps)
+        for blocked, start, goals in problems:
+            result = astar(blocked, start, goals)
+            reference = heapq_astar(blocked, start, goals)
             assert (result is None) == (reference is None)
             if result is not None:
                 assert abs(result.cost - reference) < 1e-9
                 found += 1
-            problem = (blocked, start, goal)
+            problem = (blocked, start, goals)
             fast.append(time_call(lambda p=problem: astar(*p), 5))
             slow.append(time_call(lambda p=problem: heapq_astar(*p), 1))
         f, s = statistics.median(fast) * 1e3, statistics.median(slow) * 1e3
-        print(f"{n:>5} {args.maps:>5} {found:>6} {f:>10.3f} {s:>10.2f} {s / f:>6.0f}x")
+        print(f"{n:>5} {len(problems):>6} {found:>6} {f:>10.3f} {s:>10.2f} {s / f:>6.0f}x")
 
     print("\nepisode: oracle wall time after warm-up")
     agent = resolve_agent("oracle")

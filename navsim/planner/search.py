@@ -89,7 +89,7 @@ def _before(f1, g1, n1, f2, g2, n2) -> bool:
     return n1 < n2
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _sift_up(hf, hg, hn, where, k, f, g, node):
     """Place (f, g, node) at heap slot k or above; keys live in the heap for locality."""
     while k > 0:
@@ -103,7 +103,7 @@ def _sift_up(hf, hg, hn, where, k, f, g, node):
     where[node] = k
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _pop(hf, hg, hn, where, size):
     """Remove the root of a heap of ``size`` entries; returns (node, g, new size)."""
     node, g_node = hn[0], hg[0]
@@ -131,9 +131,9 @@ def _pop(hf, hg, hn, where, size):
     return node, g_node, size
 
 
-@numba.njit(cache=True, inline="always")
-def _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, node, cost, key, came_from):
-    """Offer ``node`` the cost ``cost`` (heap key ``key``); push or decrease. Returns size."""
+@numba.njit(cache=True)
+def _offer(ws_g, parent, seen, where, hf, hg, hn, call, size, node, cost, key, came_from):
+    """Offer a source ``node`` the cost ``cost`` (heap key ``key``); returns the heap size."""
     if seen[node] != call:
         seen[node] = call
         ws_g[node] = cost
@@ -145,16 +145,6 @@ def _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, node, cost, key, c
         parent[node] = came_from
         _sift_up(hf, hg, hn, where, where[node], key, cost, node)
     return size
-
-
-@numba.njit(cache=True, inline="always")
-def _neighbour(x, y, z, k, offsets, nx, ny, nz, interior, node, deltas):
-    """Flat index of neighbour k of cell (x, y, z), or -1 outside the grid."""
-    if not interior:
-        cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
-        if cx < 0 or cy < 0 or cz < 0 or cx >= nx or cy >= ny or cz >= nz:
-            return -1
-    return node + deltas[k]
 
 
 @numba.njit(cache=True, inline="always")
@@ -193,7 +183,7 @@ def _search(blocked, starts, start_g, goals, offsets, step_costs, max_expansions
         start = starts[i]
         sx, sy, sz = start // (ny * nz), (start // nz) % ny, start % nz
         h0 = _octile(sx, sy, sz, _to_box(sx, x0, x1), _to_box(sy, y0, y1), _to_box(sz, z0, z1))
-        size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, start, start_g[i],
+        size = _offer(ws_g, parent, seen, where, hf, hg, hn, call, size, start, start_g[i],
                       start_g[i] + h0, -1)  # fmt: skip
     expansions = 0
     while size > 0:
@@ -209,16 +199,25 @@ def _search(blocked, starts, start_g, goals, offsets, step_costs, max_expansions
         expansions += 1
         interior = 0 < x < nx - 1 and 0 < y < ny - 1 and 0 < z < nz - 1
         for k in range(offsets.shape[0]):
-            nb = _neighbour(x, y, z, k, offsets, nx, ny, nz, interior, node, deltas)
-            if nb < 0 or flat[nb] or closed[nb] == call:
+            cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
+            if not interior and (cx < 0 or cy < 0 or cz < 0 or cx >= nx or cy >= ny or cz >= nz):
+                continue
+            nb = node + deltas[k]
+            if flat[nb] or closed[nb] == call:
                 continue
             cost = g_node + step_costs[k]
-            if seen[nb] != call or cost < ws_g[nb]:
-                cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
+            fresh = seen[nb] != call
+            if fresh or cost < ws_g[nb]:
                 h = _octile(cx, cy, cz, _to_box(cx, x0, x1), _to_box(cy, y0, y1),
                             _to_box(cz, z0, z1))  # fmt: skip
-                size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, nb, cost,
-                              cost + h, node)  # fmt: skip
+                ws_g[nb] = cost
+                parent[nb] = node
+                if fresh:
+                    seen[nb] = call
+                    _sift_up(hf, hg, hn, where, size, cost + h, cost, nb)
+                    size += 1
+                else:
+                    _sift_up(hf, hg, hn, where, where[nb], cost + h, cost, nb)
     return -1, np.inf, expansions
 
 
@@ -240,7 +239,7 @@ def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansio
     deltas = (offsets[:, 0] * ny + offsets[:, 1]) * nz + offsets[:, 2]
     size = 0
     for k in range(sources.shape[0]):
-        size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, sources[k],
+        size = _offer(ws_g, parent, seen, where, hf, hg, hn, call, size, sources[k],
                       source_g[k], source_g[k], -1)  # fmt: skip
     expansions = 0
     first, first_g = -1, np.inf
@@ -259,12 +258,23 @@ def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansio
         x, y, z = node // (ny * nz), (node // nz) % ny, node % nz
         interior = 0 < x < nx - 1 and 0 < y < ny - 1 and 0 < z < nz - 1
         for k in range(offsets.shape[0]):
-            nb = _neighbour(x, y, z, k, offsets, nx, ny, nz, interior, node, deltas)
-            if nb < 0 or closed[nb] == call or keep_out[nb]:
+            cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
+            if not interior and (cx < 0 or cy < 0 or cz < 0 or cx >= nx or cy >= ny or cz >= nz):
+                continue
+            nb = node + deltas[k]
+            if closed[nb] == call or keep_out[nb]:
                 continue
             cost = g_node + weight * step_costs[k]
-            size = _relax(ws_g, parent, seen, where, hf, hg, hn, call, size, nb, cost, cost,
-                          node)  # fmt: skip
+            fresh = seen[nb] != call
+            if fresh or cost < ws_g[nb]:
+                ws_g[nb] = cost
+                parent[nb] = node
+                if fresh:
+                    seen[nb] = call
+                    _sift_up(hf, hg, hn, where, size, cost, cost, nb)
+                    size += 1
+                else:
+                    _sift_up(hf, hg, hn, where, where[nb], cost, cost, nb)
     return first, first_g, expansions
 
 
@@ -330,7 +340,29 @@ def _check_grid(blocked: np.ndarray) -> np.ndarray:
 def _flat(cell, shape: tuple[int, ...], name: str) -> int:
     if len(cell) != 3 or any(not 0 <= c < s for c, s in zip(cell, shape)):
         raise ValueError(f"{name} cell {tuple(cell)} is outside the grid {shape}")
-    return int(np.ravel_multi_index(tuple(int(c) for c in cell), shape))
+    return (int(cell[0]) * shape[1] + int(cell[1])) * shape[2] + int(cell[2])
+
+
+def _flat_many(cells: np.ndarray, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """(K, 3) cells -> (K,) flat indices (plain Python: K is small, numpy's overhead is not)."""
+    rows = np.asarray(cells, dtype=np.int64).reshape(-1, 3).tolist()
+    return np.array([_flat(row, shape, name) for row in rows], dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def _cells_of(flat, ny, nz):
+    out = np.empty((flat.shape[0], 3), dtype=np.int64)
+    for i in range(flat.shape[0]):
+        f = flat[i]
+        out[i, 0] = f // (ny * nz)
+        out[i, 1] = (f // nz) % ny
+        out[i, 2] = f % nz
+    return out
+
+
+def _cells(flat: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """Flat indices -> (K, 3) int cell indices."""
+    return _cells_of(flat, shape[1], shape[2])
 
 
 def escape(
@@ -359,7 +391,7 @@ def escape(
     """
     blocked = _check_grid(blocked)
     shape = blocked.shape
-    flat_sources = np.array([_flat(c, shape, "source") for c in sources], dtype=np.int64)
+    flat_sources = _flat_many(sources, shape, "source")
     keep_out = np.zeros(shape, dtype=np.bool_) if avoid is None else _check_grid(avoid)
     if keep_out.shape != shape:
         raise ValueError(f"avoid must have the grid's shape {shape}, got {keep_out.shape}")
@@ -380,7 +412,7 @@ def escape(
     if exit_cell < 0:
         return None
     leg = _trace(ws.parent, exit_cell)
-    path = np.stack(np.unravel_index(leg, shape), axis=1).astype(np.int64)
+    path = _cells(leg, shape)
     return PlanResult(path=path, cost=cost * cell_m, expansions=used, escape_cells=len(leg) - 1)
 
 
@@ -410,8 +442,7 @@ def astar(
     blocked = _check_grid(blocked)
     shape = blocked.shape
     s = _flat(start, shape, "start")
-    goal_cells = np.asarray(goal, dtype=np.int64).reshape(-1, 3)
-    goals = np.array([_flat(c, shape, "goal") for c in goal_cells], dtype=np.int64)
+    goals = _flat_many(goal, shape, "goal")
     goals = goals[~blocked.flat[goals]]
     if goals.size == 0:
         return None
@@ -422,7 +453,7 @@ def astar(
         if lead is None:
             return None
         budget -= lead.expansions
-        s = int(np.ravel_multi_index(tuple(lead.path[-1]), shape))
+        s = _flat(lead.path[-1], shape, "exit")
     ws = _workspace(blocked.size)
     end, leg_cost, used = _search(
         blocked, np.array([s]), np.zeros(1), goals, _OFFSETS, _STEP_COSTS, budget,
@@ -430,8 +461,8 @@ def astar(
     )  # fmt: skip
     if end < 0:
         return None
-    leg = np.stack(np.unravel_index(_trace(ws.parent, end), shape), axis=1).astype(np.int64)
-    rest = PlanResult(path=leg, cost=leg_cost * cell_m, expansions=used)
+    rest = PlanResult(path=_cells(_trace(ws.parent, end), shape), cost=leg_cost * cell_m,
+                      expansions=used)  # fmt: skip
     return rest if lead is None else lead.followed_by(rest)
 
 
@@ -470,11 +501,8 @@ def plan_through(
     """
     blocked = _check_grid(blocked)
     shape = blocked.shape
-    flat_sources = np.array([_flat(c, shape, "source") for c in sources], dtype=np.int64)
-    goals = np.array(
-        [_flat(c, shape, "goal") for c in np.asarray(goal, dtype=np.int64).reshape(-1, 3)],
-        dtype=np.int64,
-    )
+    flat_sources = _flat_many(sources, shape, "source")
+    goals = _flat_many(goal, shape, "goal")
     goals = goals[~blocked.flat[goals]]
     if goals.size == 0:
         return None
@@ -500,7 +528,7 @@ def plan_through(
     rest = _trace(ws.parent, end)
     lead = _trace(out.parent, rest[0])
     flat_path = np.concatenate([lead[:-1], rest])
-    path = np.stack(np.unravel_index(flat_path, shape), axis=1).astype(np.int64)
+    path = _cells(flat_path, shape)
     steps = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
     offset = float(np.asarray(source_costs, dtype=float)[flat_sources == flat_path[0]][0])
     return PlanResult(
