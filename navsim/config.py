@@ -14,9 +14,11 @@ TRUE_CLASSES: tuple[str, ...] = ("id", "ood", "bg")
 
 
 INTEGRATORS = ("rk4", "euler")
-"""MuJoCo integrators a scenario may choose: RK4 reproduces p + v t + a t^2 / 2 exactly under a
-held acceleration; MuJoCo's semi-implicit Euler is about three times cheaper per step and
-overshoots that displacement by a h t / 2 (5 mm per 0.2 s step at full acceleration)."""
+"""MuJoCo integrators a scenario may choose. MuJoCo's semi-implicit Euler (the default) gets the
+velocity exactly and overshoots the displacement p + v t + a t^2 / 2 by a h t / 2 (5 mm per
+0.2 s step at full acceleration); RK4 reproduces it exactly but costs about three times as much
+per step (the default sweep takes 59 s instead of 50 s, an N = 60 episode 35 ms instead of
+24 ms, on 2 cores)."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,7 @@ class DroneConfig:
     max_speed_mps: float = 4.0  # paper
     radius_m: float = 0.25  # default: collision sphere
     physics_timestep_s: float = 0.02  # default: must divide dt_s
-    integrator: str = "rk4"  # default: "rk4" (exact for a held acceleration) or "euler"
+    integrator: str = "euler"  # default: MuJoCo's semi-implicit Euler, or "rk4" (exact)
 
     @property
     def substeps(self) -> int:

@@ -29,7 +29,7 @@ from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.physics import Physics
 from navsim.planner.grid import Occupancy, VoxelGrid
 from navsim.planner.plan import Plan, plan_path
-from navsim.scoring import EpisodeResult, GroundTruthScorer
+from navsim.scoring import EpisodeResult, GroundTruthScorer, polyline_length
 from navsim.seeding import episode_rng
 from navsim.world import World, generate_world
 
@@ -204,14 +204,14 @@ def run_episode(
 
         record = physics.step(accel)
         at_goal = scorer.score(record.positions_m)
-        flown = np.vstack([position, record.positions_m])
-        if record.contact_substep >= 0 and not 0 <= at_goal < record.contact_substep:
+        flown = record.positions_m
+        if record.contact_object >= 0 and not 0 <= at_goal < record.contact_substep:
             outcome, collision_object = "collision", record.contact_object
             end_time = t0 + (record.contact_substep + 1) * substep_s
         elif at_goal >= 0:
             outcome, end_time = "goal", t0 + (at_goal + 1) * substep_s
-            flown = flown[: at_goal + 2]
-        path_length += float(np.linalg.norm(np.diff(flown, axis=0), axis=1).sum())
+            flown = flown[: at_goal + 1]
+        path_length += polyline_length(position, flown)
         if outcome != "timeout":
             break
         if flying and tracker.remaining_m(physics.position_m) <= 1e-6:

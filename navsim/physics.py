@@ -1,11 +1,11 @@
 """The world built into a MuJoCo model, and the drone stepped through it.
 
-The drone is one body on three slide joints (x, y, z) driven by force actuators, gravity off,
-integrated with RK4 by default: under a force held constant over a control step, RK4
-reproduces the double integrator p + v t + a t^2 / 2 exactly (up to rounding), so the physics
-is the paper's dynamics and MuJoCo adds the contacts (``drone.integrator = "euler"`` trades
-that exactness for speed). Object geoms are static children of the world body;
-background geoms have no collision bits, so only id/ood objects can be hit.
+The drone is one body on three slide joints (x, y, z) driven by force actuators, gravity off.
+Under a force held constant over a control step the velocity follows the double integrator
+exactly with either integrator; MuJoCo's semi-implicit Euler (the default) overshoots the
+displacement by a h t / 2, RK4 (``drone.integrator = "rk4"``) reproduces p + v t + a t^2 / 2
+exactly at three times the cost. MuJoCo adds the contacts. Object geoms are static children of
+the world body; background geoms have no collision bits, so only id/ood objects can be hit.
 """
 
 from __future__ import annotations
@@ -74,10 +74,12 @@ class StepRecord:
     """What one control step did, read back from MuJoCo after every physics sub-step.
 
     Attributes:
-        positions_m: (k, 3) drone position after each sub-step.
-        velocities_mps: (k, 3) drone velocity after each sub-step.
-        contact_substep: index of the first sub-step with a drone contact, or -1.
-        contact_object: the object index touched at that sub-step, or -1.
+        positions_m: (k, 3) drone position after each sub-step, up to the first state in
+            contact (inclusive) when there is one.
+        velocities_mps: (k, 3) drone velocity after each sub-step, likewise.
+        contact_substep: index into ``positions_m`` of the first state in contact; -1 when that
+            state is the control step's start (or when there is no contact).
+        contact_object: the object index touched, or -1 when there is no contact.
     """
 
     positions_m: np.ndarray
@@ -100,6 +102,9 @@ class Physics:
             self._geom_object[geom] = i
         self._positions = np.empty((self.substeps, 3))
         self._velocities = np.empty((self.substeps, 3))
+        # Euler's mj_step detects contacts on the state it starts from; RK4's final stage
+        # evaluates them on the state it ends in
+        self._contact_lag = 1 if drone.integrator == "euler" else 0
 
     def reset(self, position_m: np.ndarray, velocity_mps: np.ndarray | None = None) -> None:
         """Place the drone at rest (or at ``velocity_mps``) at ``position_m``, time zero."""
@@ -135,8 +140,12 @@ class Physics:
             if data.ncon:
                 obj = self._touched_object()
                 if obj >= 0:
+                    state = k - self._contact_lag
                     return StepRecord(
-                        self._positions[: k + 1].copy(), self._velocities[: k + 1].copy(), k, obj
+                        self._positions[: state + 1].copy(),
+                        self._velocities[: state + 1].copy(),
+                        state,
+                        obj,
                     )
         return StepRecord(self._positions.copy(), self._velocities.copy(), -1, -1)
 

@@ -47,6 +47,18 @@ def _score_substeps(positions, centres, radii, zones, classes, out_min, goal, go
     return inside_steps, deepest, first_goal
 
 
+@numba.njit(cache=True)
+def polyline_length(start, points):
+    """Length in metres of start -> points[0] -> ... -> points[-1]."""
+    total = 0.0
+    px, py, pz = start[0], start[1], start[2]
+    for k in range(points.shape[0]):
+        dx, dy, dz = points[k, 0] - px, points[k, 1] - py, points[k, 2] - pz
+        total += math.sqrt(dx * dx + dy * dy + dz * dz)
+        px, py, pz = points[k, 0], points[k, 1], points[k, 2]
+    return total
+
+
 class GroundTruthScorer:
     """Accumulates the safety record of one episode, sub-step by sub-step.
 

@@ -7,8 +7,8 @@ from navsim.physics import Physics
 from navsim.world import BG, ID, OOD
 
 
-def test_constant_acceleration_gives_half_a_t_squared():
-    drone = DroneConfig()
+def test_constant_acceleration_gives_half_a_t_squared_exactly_with_rk4():
+    drone = DroneConfig(integrator="rk4")
     physics = Physics(make_world([]), drone)
     p0 = np.array([10.0, 20.0, 5.0])
     v0 = np.array([0.5, -1.0, 0.0])
@@ -29,20 +29,21 @@ def test_timestep_must_divide_control_step():
     assert DroneConfig(physics_timestep_s=0.05).substeps == 4
 
 
-def _fly_straight_into(cls):
+def _fly_straight_into(cls, integrator="euler"):
     world = make_world([((10.0, 40.0, 12.0), 1.0, cls)])
-    physics = Physics(world, DroneConfig())
+    physics = Physics(world, DroneConfig(integrator=integrator))
     physics.reset(np.array([2.0, 40.0, 12.0]), np.array([2.0, 0.0, 0.0]))
     for _ in range(40):
         record = physics.step(np.zeros(3))
-        if record.contact_substep >= 0:
+        if record.contact_object >= 0:
             return record, physics
     return record, physics
 
 
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
 @pytest.mark.parametrize("cls", [ID, OOD])
-def test_flying_into_a_physical_object_is_a_mujoco_contact(cls):
-    record, _ = _fly_straight_into(cls)
+def test_flying_into_a_physical_object_is_a_mujoco_contact(cls, integrator):
+    record, _ = _fly_straight_into(cls, integrator)
     assert record.contact_object == 0
     # the first sub-step whose read-back position overlaps (centre distance < 1 + 0.25 m)
     x = record.positions_m[-1, 0]
@@ -52,20 +53,27 @@ def test_flying_into_a_physical_object_is_a_mujoco_contact(cls):
 
 def test_background_objects_do_not_collide():
     record, physics = _fly_straight_into(BG)
-    assert record.contact_substep == -1
+    assert record.contact_object == -1
     assert physics.position_m[0] > 12.0
 
 
-def test_semi_implicit_euler_overshoots_by_its_known_first_order_term():
-    drone = DroneConfig(integrator="euler")
+def test_constant_acceleration_gives_half_a_t_squared_with_the_default_euler():
+    drone = DroneConfig()
+    assert drone.integrator == "euler"
     physics = Physics(make_world([]), drone)
-    physics.reset(np.zeros(3))
-    accel = np.array([2.0, 0.0, 0.0])
-    for _ in range(10):
+    p0, v0 = np.array([10.0, 20.0, 5.0]), np.array([0.5, -1.0, 0.0])
+    physics.reset(p0, v0)
+    accel = np.array([1.2, -0.7, 0.4])
+    h = drone.physics_timestep_s
+    for step in range(1, 26):
         record = physics.step(accel)
-    t, h = 10 * drone.dt_s, drone.physics_timestep_s
-    # p_n = a h^2 n (n + 1) / 2 = a t^2 / 2 + a h t / 2
-    assert record.positions_m[-1, 0] == pytest.approx(0.5 * 2.0 * t**2 + 0.5 * 2.0 * h * t)
+        for k, (p, v) in enumerate(zip(record.positions_m, record.velocities_mps)):
+            t = (step - 1) * drone.dt_s + (k + 1) * h
+            # semi-implicit Euler: v exact, p_n = p0 + v0 t + a t^2 / 2 + a h t / 2
+            np.testing.assert_allclose(v, v0 + accel * t, rtol=0, atol=1e-9)
+            exact = p0 + v0 * t + 0.5 * accel * t**2
+            np.testing.assert_allclose(p, exact + 0.5 * accel * h * t, rtol=0, atol=1e-9)
+            assert np.all(np.abs(p - exact) <= 0.5 * np.abs(accel) * h * t + 1e-9)
 
 
 def test_unknown_integrator_is_rejected():

@@ -46,6 +46,7 @@ class LabelSampler:
         self._classes = world.classes
         self._cumulative = np.cumsum(np.asarray(matrix, dtype=float), axis=1)
         self._n_labels = self._cumulative.shape[1]
+        self._rows = [row.tolist() for row in self._cumulative]
         self._config = config
         self._cos_redraw = math.cos(math.radians(config.redraw_angle_deg))
         self._seed = seed
@@ -88,8 +89,12 @@ class LabelSampler:
         if rng is None:
             rng = self._rngs[i] = object_rng(self._seed, len(self.labels), self._agent, int(i))
         self.draws += 1
-        row = self._cumulative[self._classes[i]]
-        return min(int(np.searchsorted(row, rng.random(), side="right")), self._n_labels - 1)
+        u = rng.random()
+        row = self._rows[self._classes[i]]
+        for label, edge in enumerate(row):
+            if u < edge:
+                return label
+        return self._n_labels - 1  # u at the rounding edge of the last cumulative sum
 
 
 @numba.njit(cache=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -131,6 +132,12 @@ def _first_cells(
 
 def goal_region(grid: VoxelGrid, goal_m: np.ndarray, radius_m: float) -> np.ndarray:
     """(K, 3) the goal's own cell, then every cell whose centre is within ``radius_m`` of it."""
+    return _goal_region(grid, tuple(float(x) for x in goal_m), float(radius_m))
+
+
+@functools.lru_cache(maxsize=64)
+def _goal_region(grid: VoxelGrid, goal: tuple[float, ...], radius_m: float) -> np.ndarray:
+    goal_m = np.array(goal)
     own = np.array(grid.cell_of(goal_m))
     reach = int(np.ceil(radius_m / grid.cell_m)) + 1
     span = np.arange(-reach, reach + 1)
@@ -139,7 +146,9 @@ def goal_region(grid: VoxelGrid, goal_m: np.ndarray, radius_m: float) -> np.ndar
     cells = cells[np.all((cells >= 0) & (cells < grid.shape), axis=1)]
     near = np.linalg.norm(grid.centres_of(cells) - goal_m, axis=1) <= radius_m
     others = cells[near & np.any(cells != own, axis=1)]
-    return np.vstack([own[None, :], others])
+    region = np.vstack([own[None, :], others])
+    region.setflags(write=False)
+    return region
 
 
 def way_out(
