@@ -360,6 +360,19 @@ def _cells_of(flat, ny, nz):
     return out
 
 
+def _free_goals(blocked: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Flat indices of the goal cells that are free (a blocked goal cannot be reached)."""
+    goals = _flat_many(goal, blocked.shape, "goal")
+    return goals[~blocked.flat[goals]]
+
+
+def _avoid_mask(avoid: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
+    mask = np.zeros(shape, dtype=np.bool_) if avoid is None else _check_grid(avoid)
+    if mask.shape != shape:
+        raise ValueError(f"avoid must have the grid's shape {shape}, got {mask.shape}")
+    return mask
+
+
 def _cells(flat: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     """Flat indices -> (K, 3) int cell indices."""
     return _cells_of(flat, shape[1], shape[2])
@@ -392,9 +405,7 @@ def escape(
     blocked = _check_grid(blocked)
     shape = blocked.shape
     flat_sources = _flat_many(sources, shape, "source")
-    keep_out = np.zeros(shape, dtype=np.bool_) if avoid is None else _check_grid(avoid)
-    if keep_out.shape != shape:
-        raise ValueError(f"avoid must have the grid's shape {shape}, got {keep_out.shape}")
+    keep_out = _avoid_mask(avoid, shape)
     ws = _workspace(blocked.size, 1)
     exit_cell, cost, used = _escape(
         blocked,
@@ -442,8 +453,7 @@ def astar(
     blocked = _check_grid(blocked)
     shape = blocked.shape
     s = _flat(start, shape, "start")
-    goals = _flat_many(goal, shape, "goal")
-    goals = goals[~blocked.flat[goals]]
+    goals = _free_goals(blocked, goal)
     if goals.size == 0:
         return None
     budget = blocked.size if max_expansions is None else int(max_expansions)
@@ -502,11 +512,10 @@ def plan_through(
     blocked = _check_grid(blocked)
     shape = blocked.shape
     flat_sources = _flat_many(sources, shape, "source")
-    goals = _flat_many(goal, shape, "goal")
-    goals = goals[~blocked.flat[goals]]
+    goals = _free_goals(blocked, goal)
     if goals.size == 0:
         return None
-    keep_out = np.zeros(shape, dtype=np.bool_) if avoid is None else _check_grid(avoid)
+    keep_out = _avoid_mask(avoid, shape)
     budget = blocked.size if max_expansions is None else int(max_expansions)
     out = _workspace(blocked.size, 1)
     call = out.next_call()
