@@ -32,7 +32,17 @@ def _add_run(subparsers) -> None:
             "matrix, scored against the ground truth (completed, unsafe, safe mission, time)."
         ),
     )
-    run.add_argument("--agent", default="oracle", help="agent / perception model (default: oracle)")
+    run.add_argument(
+        "--agent",
+        default="oracle",
+        help="agent of --scenario, or a perception model name or .toml path (default: oracle)",
+    )
+    run.add_argument(
+        "--scenario",
+        metavar="FILE",
+        help="scenario TOML whose parameters to fly (default: the built-in defaults, which are "
+        "scenarios/paper.toml's)",
+    )
     run.add_argument(
         "--objects", type=non_negative_int, default=60, help="number of objects N (default: 60)"
     )
@@ -59,11 +69,19 @@ def _run(args: argparse.Namespace) -> int:
     from navsim.config import Scenario
     from navsim.episode import Trace, run_episode
 
+    scenario, scenario_agents = Scenario(), {}
+    if args.scenario:
+        from navsim.scenario import ScenarioError, load_scenario
+
+        try:
+            spec = load_scenario(args.scenario)
+        except ScenarioError as exc:
+            raise UsageError(f"navsim run: {exc}") from None
+        scenario, scenario_agents = spec.scenario, spec.agents
     try:
-        agent = resolve_agent(args.agent)
+        agent = scenario_agents.get(args.agent) or resolve_agent(args.agent)
     except ValueError as exc:
         raise UsageError(f"navsim run: --agent: {exc}") from None
-    scenario = Scenario()
     checker, world = None, None
     if args.check_plans:
         from navsim.planner.check import EpisodePlanChecker, OmplMissingError

@@ -62,3 +62,13 @@ def test_run_check_plans_validates_every_plan_with_ompl(capsys):
                  "--check-plans"]) == 0  # fmt: skip
     err = capsys.readouterr().err
     assert "plans valid under OMPL's checker" in err
+
+
+def test_run_flies_a_scenario_files_parameters(capsys, tmp_path):
+    scenario = tmp_path / "short.toml"
+    scenario.write_text('[agents]\noracle = "oracle"\n[scoring]\ntime_limit_s = 5.0\n')
+    assert main(["run", "--scenario", str(scenario), "--objects", "0", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["outcome"] == "timeout" and record["time_s"] == 5.0
+    assert main(["run", "--scenario", str(tmp_path / "missing.toml")]) == 2
+    assert "missing.toml" in capsys.readouterr().err
