@@ -27,7 +27,7 @@ from navsim.dynamics import PathTracker
 from navsim.perception.model import episode_matrix
 from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.physics import Physics
-from navsim.planner.grid import Occupancy, VoxelGrid
+from navsim.planner.grid import Occupancy, VoxelGrid, blocking_radii
 from navsim.planner.plan import Plan, plan_path
 from navsim.scoring import EpisodeResult, GroundTruthScorer, polyline_length
 from navsim.seeding import episode_rng
@@ -68,7 +68,9 @@ def ground_truth_plan(scenario: Scenario, world: World) -> Plan | None:
     """
     grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
     occupancy = Occupancy(grid, world.centres_m)
-    occupancy.set(np.arange(world.n_objects), world.zones_m + world.radii_m + grid.margin_m)
+    occupancy.set(
+        np.arange(world.n_objects), blocking_radii(world.radii_m, world.zones_m, grid.margin_m)
+    )
     return plan_path(
         occupancy,
         np.asarray(scenario.world.start_m, dtype=float),
@@ -164,8 +166,8 @@ def run_episode(
         if changed.size:
             labels = sampler.labels[changed]
             clearance = np.where(labels == UNSEEN, np.nan, label_clearance[labels])
-            margin = grid.margin_m
-            if occupancy.set(changed, clearance + world.radii_m[changed] + margin):
+            radii = blocking_radii(world.radii_m[changed], clearance, grid.margin_m)
+            if occupancy.set(changed, radii):
                 need_plan = True
 
         if need_plan:
