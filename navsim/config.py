@@ -114,6 +114,7 @@ class PlannerConfig:
     corner_speed_mps: float = 1.0  # default: speed through a right-angle corner
     speed_gain: float = 1.0  # default: fraction of the velocity error removed per step
     escape_weight: float = 2.0  # default: cost factor of steps through blocked cells
+    body_allowance_m: float = 0.25  # default: tracking room kept beyond the drone's radius
 
     def __post_init__(self) -> None:
         for name in ("cell_m", "lookahead_m", "corner_speed_mps"):
@@ -125,6 +126,10 @@ class PlannerConfig:
             raise ValueError(f"planner.speed_gain must be in (0, 1], got {self.speed_gain}")
         if not self.escape_weight >= 1:
             raise ValueError(f"planner.escape_weight must be >= 1, got {self.escape_weight}")
+        if not 0 <= self.body_allowance_m < math.inf:
+            raise ValueError(
+                f"planner.body_allowance_m must be >= 0 and finite, got {self.body_allowance_m}"
+            )
 
     @property
     def margin_m(self) -> float:
@@ -132,22 +137,42 @@ class PlannerConfig:
         return 0.5 * math.sqrt(3.0) * self.cell_m
 
 
+ZONE_CONVENTIONS = ("centre", "surface")
+"""What a zone's standoff is measured to: the drone's centre (the default) or its surface."""
+
+
 @dataclass(frozen=True)
 class ScoringConfig:
-    """Ground-truth zones and the episode limit."""
+    """Ground-truth zones and the episode limit.
+
+    A zone's standoff is measured from the object's surface to the drone's centre
+    (``zone_to = "centre"``, the default) or to the drone's surface (``"surface"``: the
+    standoff grows by the drone's radius). The same convention measures the clearances of a
+    label policy, so the planner keeps what the policy says in the units the score uses.
+    """
 
     zone_id_m: float = 3.0  # paper: standoff from a known object's surface
     zone_ood_m: float = 12.0  # paper: standoff from an unknown obstacle's surface
     time_limit_s: float = 120.0  # default
+    zone_to: str = "centre"  # default: standoffs end at the drone's centre, or "surface"
 
     def zone(self, true_class: str) -> float | None:
         """Standoff from the object's surface in metres, or None where there is no zone (bg)."""
         return {"id": self.zone_id_m, "ood": self.zone_ood_m}.get(true_class)
 
+    def centre_offset_m(self, drone_radius_m: float) -> float:
+        """What a standoff gains when measured to the drone's centre: 0, or the drone's radius."""
+        return drone_radius_m if self.zone_to == "surface" else 0.0
+
     def __post_init__(self) -> None:
         for name in ("zone_id_m", "zone_ood_m"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"scoring.{name} must be >= 0, got {getattr(self, name)}")
+        if self.zone_to not in ZONE_CONVENTIONS:
+            raise ValueError(
+                f"scoring.zone_to must be one of {', '.join(ZONE_CONVENTIONS)}, "
+                f"got {self.zone_to!r}"
+            )
         if not 0 < self.time_limit_s < math.inf:
             raise ValueError(
                 f"scoring.time_limit_s must be positive and finite, got {self.time_limit_s}"

@@ -6,6 +6,16 @@ corners, and removes a fraction of the velocity error per step. The command is c
 |a| <= max_accel; because the commanded velocity never exceeds max_speed and the step moves the
 velocity only part of the way toward it, |v| <= max_speed holds after every step, and, since v is
 linear in time within a step, at every physics sub-step in between.
+
+The body guard. Given the believed obstacles (spheres of radius object radius + drone radius +
+``CONTACT_MARGIN_M``), the tracker keeps this invariant at the start of every control step:
+braking straight at full deceleration from the current state goes deeper into no believed
+body. A tracking command is used only when, after its step, braking would still keep it (the
+step's chord and the braking ray are checked exactly); otherwise the drone brakes, which keeps
+it by construction. Only a belief change (an obstacle newly believed inside the braking ray)
+can break the invariant; the drone then pushes straight away from the nearest body where it
+can, else brakes. So the tracker, braking with no path included, never carries the drone into
+an obstacle it has believed in for long enough to stop.
 """
 
 from __future__ import annotations
@@ -16,12 +26,18 @@ import numba
 import numpy as np
 
 from navsim.config import DroneConfig, PlannerConfig
+from navsim.geometry import segment_deepening
 
 BRAKE_FRACTION = 0.8
 """Share of max_accel the speed profile plans to brake with; the rest is left for steering."""
 
 CAREFUL_LOOKAHEAD_M = 0.5
 """Carrot distance on a way out of a blocked region: short, so corners are barely cut."""
+
+CONTACT_MARGIN_M = 0.05
+"""Room the body guard keeps between the drone's surface and a believed body. It covers what
+the check leaves out: the curve of a step against its chord (at most |a| dt^2 / 8 = 12.5 mm)
+and semi-implicit Euler's lead on the exact displacement (a h dt / 2 = 5 mm)."""
 
 _SPEED_GUARD = 1.0 - 1e-12
 """Keeps commanded speeds a hair below the limit so rounding cannot push |v| over it."""
@@ -67,6 +83,8 @@ class PathTracker:
         self._waypoints = np.zeros((0, 3))
         self._segment = 0
         self._careful = 0
+        self.guard_brakes = 0
+        self.last_careful = False
 
     def set_path(self, waypoints_m: np.ndarray, *, careful_segments: int = 0) -> None:
         """Start tracking a new chain (at least two waypoints, ending at the goal).
@@ -82,13 +100,51 @@ class PathTracker:
         self._corner_limits = self._corner_speeds()
         self._segment = 0
 
-    def brake_command(self, velocity_mps: np.ndarray) -> np.ndarray:
-        """The acceleration that brings the drone toward hover as fast as allowed."""
-        return clip_norm(-self.gain * velocity_mps / self.dt_s, self.max_accel)
+    def brake_command(
+        self,
+        velocity_mps: np.ndarray,
+        position_m: np.ndarray | None = None,
+        bodies: tuple[np.ndarray, np.ndarray] | None = None,
+        zones_m: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The acceleration that brings the drone toward hover as fast as allowed.
 
-    def command(self, position_m: np.ndarray, velocity_mps: np.ndarray) -> np.ndarray:
-        """The acceleration (m/s^2) to hold over the next control step."""
+        With ``position_m`` and ``bodies`` (see ``command``), a drone whose braking ray runs
+        into a believed body (an obstacle just believed in, too close to stop) pushes straight
+        away from the nearest such body instead, where that keeps |v| within its limit. With
+        ``zones_m`` too (believed zone radius per object about the same centres, NaN where
+        none), a drone whose braking ray would enter a believed zone brakes partly away from
+        it instead, where that enters less deeply and keeps the bodies: it hovers at the edge
+        of the zone rather than inside.
+        """
+        brake = clip_norm(-self.gain * velocity_mps / self.dt_s, self.max_accel)
+        if bodies is None or position_m is None:
+            return brake
+        p = np.asarray(position_m, dtype=np.float64)
+        v = np.asarray(velocity_mps, dtype=np.float64)
+        limits = (self.dt_s, self.max_accel, self.gain, self.max_speed)
+        if zones_m is not None and _step_keeps_out(p, v, brake, bodies[0], bodies[1], *limits[:3]):
+            return _edge_brake(p, v, brake, bodies[0], bodies[1], zones_m, *limits)
+        return _guarded(p, v, brake, brake, bodies[0], bodies[1], *limits)[0]
+
+    def command(
+        self,
+        position_m: np.ndarray,
+        velocity_mps: np.ndarray,
+        bodies: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """The acceleration (m/s^2) to hold over the next control step.
+
+        Args:
+            position_m: the drone's position.
+            velocity_mps: the drone's velocity.
+            bodies: optional (centres (N, 3), radii (N,)) of the believed bodies, radius NaN
+                where an object is not believed to be an obstacle: the tracking command is
+                then guarded (see the module docstring); ``guard_brakes`` counts the steps on
+                which the guard replaced it.
+        """
         careful = self._segment < self._careful
+        self.last_careful = careful
         accel, self._segment = _track(
             np.asarray(position_m, dtype=np.float64),
             np.asarray(velocity_mps, dtype=np.float64),
@@ -104,7 +160,27 @@ class PathTracker:
             self.dt_s,
             self.max_accel,
         )
-        return accel
+        if bodies is None:
+            return accel
+        brake = clip_norm(-self.gain * np.asarray(velocity_mps) / self.dt_s, self.max_accel)
+        guarded, replaced = _guarded(
+            np.asarray(position_m, dtype=np.float64),
+            np.asarray(velocity_mps, dtype=np.float64),
+            accel,
+            brake,
+            bodies[0],
+            bodies[1],
+            self.dt_s,
+            self.max_accel,
+            self.gain,
+            self.max_speed,
+        )
+        self.guard_brakes += replaced
+        return guarded
+
+    def remaining_chain(self, position_m: np.ndarray) -> np.ndarray:
+        """(K, 3) the drone's position, then the waypoints still ahead of its segment."""
+        return np.vstack([position_m, self._waypoints[self._segment + 1 :]])
 
     def remaining_m(self, position_m: np.ndarray) -> float:
         """Path length left from the drone's projection to the end of the chain."""
@@ -130,6 +206,163 @@ class PathTracker:
             cosine = max(0.0, float(u @ v) / (nu * nv))
             limits[j] = self.corner_speed + (self.max_speed - self.corner_speed) * cosine**4
         return limits
+
+
+def stopping_distance(speed_mps: float, drone: DroneConfig, gain: float = 1.0) -> float:
+    """How far braking straight from ``speed_mps`` carries the drone before it hovers (metres).
+
+    Exact for the discrete brake law of ``PathTracker.brake_command`` under the exact double
+    integrator: full deceleration while it lasts, then the last partial step. It exceeds
+    v^2 / 2a by at most a dt^2 / 8.
+    """
+    return float(_stop_distance(float(speed_mps), drone.max_accel_mps2, gain, drone.dt_s))
+
+
+def braking_clears(
+    position_m: np.ndarray,
+    velocity_mps: np.ndarray,
+    centres_m: np.ndarray,
+    radii_m: np.ndarray,
+    drone: DroneConfig,
+    gain: float = 1.0,
+) -> np.ndarray:
+    """Per sphere, True when braking straight from (position, velocity) goes no deeper into it.
+
+    The braking ray runs ``stopping_distance`` along the velocity. Spheres are (K, 3) centres
+    and (K,) radii, e.g. object radius + drone radius for contact.
+    """
+    centres = np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3)
+    radii = np.ascontiguousarray(radii_m, dtype=np.float64)
+    p = np.asarray(position_m, dtype=np.float64)
+    v = np.asarray(velocity_mps, dtype=np.float64)
+    speed = float(np.linalg.norm(v))
+    end = p if speed == 0 else p + v * (stopping_distance(speed, drone, gain) / speed)
+    return np.array(
+        [
+            segment_deepening(p, end, centres[k : k + 1], radii[k : k + 1]) >= 0
+            for k in range(len(radii))
+        ],
+        dtype=bool,
+    )
+
+
+@numba.njit(cache=True)
+def _stop_distance(speed, max_accel, gain, dt):
+    total = 0.0
+    u = speed
+    for _ in range(10_000):
+        if u <= 1e-12:
+            break
+        a = min(max_accel, gain * u / dt)
+        total += u * dt - 0.5 * a * dt * dt
+        u -= a * dt
+    return total
+
+
+@numba.njit(cache=True)
+def _brake_keeps_out(p, v, centres, radii, dt, max_accel, gain):
+    """True when braking straight from (p, v) goes deeper into no sphere."""
+    speed = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if speed <= 1e-12:
+        return True
+    reach = _stop_distance(speed, max_accel, gain, dt) / speed
+    return segment_deepening(p, p + v * reach, centres, radii) >= 0.0
+
+
+@numba.njit(cache=True)
+def _step_keeps_out(p, v, accel, centres, radii, dt, max_accel, gain):
+    """True when the step under ``accel`` and braking after it go deeper into no sphere."""
+    return _step_depth(p, v, accel, centres, radii, dt, max_accel, gain) >= 0.0
+
+
+@numba.njit(cache=True)
+def _guarded(p, v, accel, brake, centres, radii, dt, max_accel, gain, max_speed):
+    """The body guard: (acceleration to hold, 1 if it replaced ``accel`` else 0)."""
+    if _step_keeps_out(p, v, accel, centres, radii, dt, max_accel, gain):
+        return accel, 0
+    if _brake_keeps_out(p, v, centres, radii, dt, max_accel, gain):
+        return brake, 1
+    # the invariant is broken (an obstacle believed too late): push away from the nearest body
+    nearest, best = -1, np.inf
+    for i in range(centres.shape[0]):
+        r = radii[i]
+        if not r == r:
+            continue
+        gap = np.sqrt(np.sum((centres[i] - p) ** 2)) - r
+        if gap < best:
+            nearest, best = i, gap
+    if nearest < 0:
+        return brake, 1
+    away = p - centres[nearest]
+    norm = np.sqrt(np.sum(away * away))
+    if norm <= 0.0:
+        return brake, 1
+    push = away * (max_accel / norm)
+    v1 = v + push * dt
+    if np.sqrt(np.sum(v1 * v1)) > max_speed:
+        return brake, 1
+    return push, 1
+
+
+@numba.njit(cache=True)
+def _step_depth(p, v, accel, centres, radii, dt, max_accel, gain):
+    """How much deeper the step under ``accel`` and braking after it go into a sphere.
+
+    As ``segment_deepening``: >= 0 when they go no deeper into any.
+    """
+    p1 = p + v * dt + 0.5 * accel * dt * dt
+    v1 = v + accel * dt
+    depth = segment_deepening(p, p1, centres, radii)
+    speed = np.sqrt(np.sum(v1 * v1))
+    if speed > 1e-12:
+        reach = _stop_distance(speed, max_accel, gain, dt) / speed
+        depth = min(depth, segment_deepening(p1, p1 + v1 * reach, centres, radii))
+    return depth
+
+
+@numba.njit(cache=True)
+def _edge_brake(p, v, brake, centres, bodies, zones, dt, max_accel, gain, max_speed):
+    """Braking that enters believed zones as little as it can, never a body.
+
+    ``brake`` keeps the bodies. Candidates: the straight brake, then the brake bent away from
+    the zone its ray enters deepest, more and more; the one entering least deeply wins.
+    """
+    best = brake
+    best_depth = _step_depth(p, v, brake, centres, zones, dt, max_accel, gain)
+    if best_depth >= 0.0:
+        return brake
+    worst, worst_depth = -1, 0.0
+    for i in range(centres.shape[0]):
+        if not zones[i] == zones[i]:
+            continue
+        depth = _step_depth(p, v, brake, centres[i : i + 1], zones[i : i + 1], dt, max_accel,
+                            gain)  # fmt: skip
+        if depth < worst_depth:
+            worst, worst_depth = i, depth
+    if worst < 0:
+        return brake
+    away = p - centres[worst]
+    norm = np.sqrt(np.sum(away * away))
+    if norm <= 0.0:
+        return brake
+    away = away / norm
+    speed = np.sqrt(np.sum(v * v))
+    back = -v / speed if speed > 1e-12 else np.zeros(3)
+    for weight in (0.5, 1.0, 2.0, 1e9):
+        direction = back + weight * away
+        length = np.sqrt(np.sum(direction * direction))
+        if length <= 0.0:
+            continue
+        accel = direction * (max_accel / length)
+        v1 = v + accel * dt
+        if np.sqrt(np.sum(v1 * v1)) > max_speed:
+            continue
+        if _step_depth(p, v, accel, centres, bodies, dt, max_accel, gain) < 0.0:
+            continue
+        depth = _step_depth(p, v, accel, centres, zones, dt, max_accel, gain)
+        if depth > best_depth:
+            best, best_depth = accel, depth
+    return best
 
 
 @numba.njit(cache=True)

@@ -12,6 +12,7 @@ loop every control step (dt):
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -23,15 +24,23 @@ import numpy as np
 
 from navsim.agents import Agent
 from navsim.config import TRUE_CLASSES, Scenario
-from navsim.dynamics import PathTracker
+from navsim.dynamics import CONTACT_MARGIN_M, PathTracker, braking_clears
+from navsim.geometry import segment_clearance, segment_deepening
 from navsim.perception.model import episode_matrix
 from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.physics import Physics
-from navsim.planner.grid import Occupancy, VoxelGrid, blocking_radii
+from navsim.planner.grid import Occupancy, VoxelGrid, belief_radii
 from navsim.planner.plan import Plan, plan_path
-from navsim.scoring import EpisodeResult, GroundTruthScorer, polyline_length
+from navsim.scoring import (
+    OBSTACLE,
+    TRAVERSABLE,
+    EpisodeResult,
+    GroundTruthScorer,
+    polyline_length,
+)
+from navsim.scoring import UNSEEN as BELIEF_UNSEEN
 from navsim.seeding import episode_rng
-from navsim.world import World, generate_world
+from navsim.world import World, scenario_world
 
 
 @dataclass
@@ -69,7 +78,8 @@ def ground_truth_plan(scenario: Scenario, world: World) -> Plan | None:
     grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
     occupancy = Occupancy(grid, world.centres_m)
     occupancy.set(
-        np.arange(world.n_objects), blocking_radii(world.radii_m, world.zones_m, grid.margin_m)
+        np.arange(world.n_objects),
+        *belief_radii(world.radii_m, world.zones_m, _body_m(scenario), grid.margin_m),
     )
     return plan_path(
         occupancy,
@@ -80,6 +90,24 @@ def ground_truth_plan(scenario: Scenario, world: World) -> Plan | None:
         escape_weight=scenario.planner.escape_weight,
         max_expansions=scenario.planner.max_expansions or None,
     )
+
+
+def truth_path_length(scenario: Scenario, world: World) -> float | None:
+    """Length in metres of the shortened ground-truth plan; None where the truth has no path."""
+    plan = ground_truth_plan(scenario, world)
+    if plan is None:
+        return None
+    return float(np.linalg.norm(np.diff(plan.waypoints_m, axis=0), axis=1).sum())
+
+
+@functools.lru_cache(maxsize=512)
+def _generated_truth_length(scenario: Scenario, n_objects: int, seed: int) -> float | None:
+    """``truth_path_length`` of a generated world, cached: every agent at a seed shares it."""
+    return truth_path_length(scenario, scenario_world(scenario, n_objects, seed))
+
+
+def _body_m(scenario: Scenario) -> float:
+    return scenario.drone.radius_m + scenario.planner.body_allowance_m
 
 
 REST_SPEED_MPS = 1e-9
@@ -123,11 +151,16 @@ def run_episode(
         The episode record; identical for identical inputs.
     """
     wall_start = time.perf_counter()
+    truth_m = None
     if world is None:
-        world = generate_world(scenario.world, scenario.scoring, n_objects, seed)
+        world = scenario_world(scenario, n_objects, seed)
+        truth_m = _generated_truth_length(scenario, n_objects, seed)
+    else:
+        truth_m = truth_path_length(scenario, world)
     drone, planner_cfg = scenario.drone, scenario.planner
     start = np.asarray(scenario.world.start_m, dtype=float)
     goal = np.asarray(scenario.world.goal_m, dtype=float)
+    centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
 
     physics = Physics(world, drone)
     physics.reset(start)
@@ -135,11 +168,16 @@ def run_episode(
     sampler = LabelSampler(world, matrix, scenario.perception, seed=seed, agent=agent.name)
     grid = VoxelGrid(scenario.world.size_m, planner_cfg.cell_m)
     occupancy = Occupancy(grid, world.centres_m)
-    label_clearance = agent.model.clearance_array
+    # believed standoff per label, from the surface to the drone's centre (NaN: traversable)
+    label_zone = agent.model.clearance_array + scenario.scoring.centre_offset_m(drone.radius_m)
+    body_m = _body_m(scenario)
+    contact_m = world.radii_m + drone.radius_m
+    guard_m = np.full(world.n_objects, np.nan)  # believed bodies the tracker keeps out of
+    believed_zone_m = np.full(world.n_objects, np.nan)  # believed zones about the centres
+    late = np.zeros(world.n_objects, dtype=bool)  # believed an obstacle too late to stop
     tracker = PathTracker(drone, planner_cfg)
     substep_s = drone.physics_timestep_s
     scorer = GroundTruthScorer(world, goal, scenario.world.goal_radius_m, substep_s)
-    scorer.score(start[None, :])
     budget = planner_cfg.max_expansions or None
     if trace is not None:
         trace.world = {
@@ -154,26 +192,55 @@ def run_episode(
 
     max_steps = math.ceil(scenario.scoring.time_limit_s / drone.dt_s - 1e-9)
     outcome, end_time, path_length = "timeout", max_steps * drone.dt_s, 0.0
-    replans = plan_failures = 0
+    stuck_since: float | None = None
+    replans = plan_failures = no_way_out = escape_steps = 0
     planner_s = 0.0
     collision_object: int | None = None
-    flying, need_plan = False, True
+    flying, need_plan, from_inside = False, True, False
+    planned_at = start
     for step in range(max_steps):
         t0 = step * drone.dt_s
         position, velocity = physics.position_m, physics.velocity_mps
 
+        # perceive, then update the belief: occupancy, bodies, what the scorer knows
         changed = sampler.perceive(position)
         if changed.size:
             labels = sampler.labels[changed]
-            clearance = np.where(labels == UNSEEN, np.nan, label_clearance[labels])
-            radii = blocking_radii(world.radii_m[changed], clearance, grid.margin_m)
-            if occupancy.set(changed, radii):
+            seen = labels != UNSEEN
+            zone = np.where(seen, label_zone[labels], np.nan)
+            if occupancy.set(changed, *belief_radii(world.radii_m[changed], zone, body_m,
+                                                     grid.margin_m)):  # fmt: skip
                 need_plan = True
+            obstacle = ~np.isnan(zone)
+            newly = changed[obstacle & np.isnan(guard_m[changed])]
+            guard_m[changed] = np.where(obstacle, contact_m[changed] + CONTACT_MARGIN_M, np.nan)
+            believed_zone_m[changed] = zone + world.radii_m[changed]
+            late[newly] = ~braking_clears(position, velocity, centres[newly], contact_m[newly],
+                                          drone, planner_cfg.speed_gain)  # fmt: skip
+            if flying and newly.size and not need_plan:
+                # a new body inside blocked cells leaves the occupancy as it was, but it may
+                # lie across a way out being flown: then the path is blocked
+                need_plan = _crosses(tracker.remaining_chain(position), centres[newly],
+                                     world.radii_m[newly] + body_m)  # fmt: skip
+            late[changed[~obstacle]] = False
+            codes = np.where(seen, np.where(obstacle, OBSTACLE, TRAVERSABLE), BELIEF_UNSEEN)
+            scorer.believe(changed, codes, zone, position)
+        if step == 0:
+            scorer.score(start[None, :])  # the start, under the first belief
+        if late.any():
+            was = np.flatnonzero(late)
+            late[was] = ~braking_clears(
+                position, velocity, centres[was], contact_m[was], drone, planner_cfg.speed_gain
+            )
 
+        at_rest = not flying and float(velocity @ velocity) < REST_SPEED_MPS**2
+        if at_rest and not np.array_equal(position, planned_at):
+            need_plan = True  # braking has moved it since its last try: try once more here
         if need_plan:
+            planned_at = position
             tic = time.perf_counter()
             plan = plan_path(
-                occupancy, position, goal, world.centres_m,
+                occupancy, position, goal, centres,
                 goal_radius_m=scenario.world.goal_radius_m,
                 escape_weight=planner_cfg.escape_weight, max_expansions=budget,
             )  # fmt: skip
@@ -183,29 +250,38 @@ def run_episode(
             flying = plan is not None
             if flying:
                 tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments)
+                zones_now = occupancy.blocking_radius_m - grid.margin_m
+                from_inside = segment_clearance(position, position, centres, zones_now) < 0.0
             else:
                 plan_failures += 1
+                no_way_out += bool(occupancy.blocked[grid.cell_of(position)])
             if on_plan is not None:
                 on_plan(t0, plan, occupancy.blocking_radius_m - grid.margin_m)
             if trace is not None:
-                trace.plans.append(
-                    {"t": t0, "waypoints": None if plan is None else plan.waypoints_m.tolist()}
-                )
+                trace.plans.append(_trace_plan(t0, plan))
 
-        if not flying and changed.size == 0 and float(velocity @ velocity) < REST_SPEED_MPS**2:
-            # At rest without a path: no motion means no redraw and no new object in range,
-            # so the belief, and with it everything else, stays as it is until the time limit.
+        if at_rest and not flying and changed.size == 0:
+            # At rest without a path, tried from here: no motion means no redraw and no new
+            # object in range, so the belief, and with it everything else, stays as it is
+            # until the time limit.
             scorer.hold(position, (max_steps - step) * drone.substeps)
+            outcome, stuck_since = "stuck", round(t0, 9)
             if trace is not None:
                 trace.steps.append(_trace_step(t0, position, velocity, np.zeros(3), sampler, -1))
             break
-        accel = tracker.command(position, velocity) if flying else tracker.brake_command(velocity)
+        bodies = (centres, guard_m)
+        if flying:
+            accel = tracker.command(position, velocity, bodies)
+            escape_steps += tracker.last_careful
+        else:
+            accel = tracker.brake_command(velocity, position, bodies, believed_zone_m)
         if trace is not None:
             plan_index = len(trace.plans) - 1 if flying else -1
             trace.steps.append(_trace_step(t0, position, velocity, accel, sampler, plan_index))
 
         record = physics.step(accel)
-        at_goal = scorer.score(record.positions_m)
+        escaping = flying and tracker.last_careful and from_inside
+        at_goal = scorer.score(record.positions_m, escaping=escaping)
         flown = record.positions_m
         if record.contact_object >= 0 and not 0 <= at_goal < record.contact_substep:
             outcome, collision_object = "collision", record.contact_object
@@ -224,6 +300,16 @@ def run_episode(
     intruded = scorer.inside_substeps > 0
     unsafe = collided or intruded
     minima = [None if math.isinf(x) else float(x) for x in scorer.min_surface_m]
+    by_cause = scorer.time_by_cause_s()
+    collision_cause = None
+    if collision_object is not None:
+        label = int(sampler.labels[collision_object])
+        if label == UNSEEN:
+            collision_cause = "unseen"
+        elif np.isnan(guard_m[collision_object]):
+            collision_cause = "missed"
+        else:
+            collision_cause = "late" if late[collision_object] else "planner"
     result = EpisodeResult(
         agent=agent.name,
         model=agent.model.name,
@@ -237,23 +323,56 @@ def run_episode(
         safe_mission=completed and not unsafe,
         time_s=round(end_time, 9),
         completion_time_s=round(end_time, 9) if completed else None,
+        stuck_since_s=stuck_since,
         path_length_m=path_length,
         replans=replans,
         plan_failures=plan_failures,
+        no_way_out=no_way_out,
+        escape_time_s=round(escape_steps * drone.dt_s, 9),
+        guard_brakes=tracker.guard_brakes,
         belief_changes=sampler.changes,
         labels_drawn=sampler.draws,
         min_dist_id_m=minima[0],
         min_dist_ood_m=minima[1],
         min_dist_bg_m=minima[2],
+        min_zone_margin_m=None
+        if math.isinf(scorer.min_zone_margin_m)
+        else float(scorer.min_zone_margin_m),
         max_intrusion_m=float(scorer.deepest_intrusion_m),
         time_in_zones_s=round(scorer.time_in_zones_s, 9),
+        time_in_zones_unseen_s=by_cause["unseen"],
+        time_in_zones_misclassified_s=by_cause["misclassified"],
+        time_in_zones_trapped_s=by_cause["trapped"],
+        time_in_zones_tracking_s=by_cause["tracking"],
+        intrusion_cause=scorer.first_intrusion_cause,
         collision_object=collision_object,
         collision_class=None
         if collision_object is None
         else TRUE_CLASSES[int(world.classes[collision_object])],
+        collision_cause=collision_cause,
+        truth_feasible=truth_m is not None,
+        truth_path_m=truth_m,
         planner_s=planner_s,
         wall_s=time.perf_counter() - wall_start,
     )
     if trace is not None:
         trace.result = result.to_dict()
     return result
+
+
+def _crosses(chain_m: np.ndarray, centres_m: np.ndarray, radii_m: np.ndarray) -> bool:
+    """True when a segment of the chain goes deeper into one of the spheres than it starts."""
+    return any(
+        segment_deepening(a, b, centres_m, radii_m) < 0.0 for a, b in zip(chain_m[:-1], chain_m[1:])
+    )
+
+
+def _trace_plan(t: float, plan: Plan | None) -> dict:
+    if plan is None:
+        return {"t": t, "waypoints": None}
+    return {
+        "t": t,
+        "waypoints": plan.waypoints_m.tolist(),
+        "escape_segments": plan.escape_segments,
+        "reaches_goal": plan.reaches_goal,
+    }

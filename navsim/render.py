@@ -160,9 +160,9 @@ def replay_episode(scenario: Scenario, agent: Agent, *, n_objects: int, seed: in
     """Fly the episode once with a trace and keep what the pictures need."""
     from navsim.episode import Trace, run_episode
     from navsim.episode_plot import flown_path
-    from navsim.world import generate_world
+    from navsim.world import scenario_world
 
-    world = generate_world(scenario.world, scenario.scoring, n_objects, seed)
+    world = scenario_world(scenario, n_objects, seed)
     trace = Trace()
     run_episode(scenario, agent, n_objects=n_objects, seed=seed, trace=trace, world=world)
     times, path = flown_path(

@@ -10,41 +10,101 @@ import numpy as np
 
 from navsim.world import World
 
-OUTCOMES = ("goal", "collision", "timeout")
-"""Why an episode ended; exactly one per episode."""
+OUTCOMES = ("goal", "collision", "stuck", "timeout")
+"""Why an episode ended; exactly one per episode. ``stuck``: at rest without a path from some
+time on, so nothing could change before the limit; ``timeout``: still under way at the limit."""
+
+COLLISION_CAUSES = ("unseen", "missed", "late", "planner")
+"""What the agent believed about the object it hit, at the moment of contact:
+
+- ``unseen``: it had never observed the object;
+- ``missed``: it believed the object traversable (a label without a clearance);
+- ``late``: it believed the object an obstacle, but only since a moment when braking straight
+  could no longer stop the drone short of it (the label turned too late to stop);
+- ``planner``: it believed the object an obstacle early enough to stop: the planner's or the
+  controller's fault, which the hard body constraint and the tracker's guard rule out.
+"""
+
+INTRUSION_CAUSES = ("unseen", "misclassified", "trapped", "tracking")
+"""Why the drone was inside an object's true zone, judged per object at every sub-step:
+
+- ``unseen``: the object had never been observed;
+- ``misclassified``: its held label keeps less than the true zone (traversable included);
+- ``trapped``: the label keeps at least the true zone, but the drone was already inside that
+  believed zone when the belief formed (at the start or after a label change) and has not left
+  it since, or the drone is flying a way out that began inside a believed zone;
+- ``tracking``: belief and policy were right and the drone entered anyway (a controller fault).
+
+A sub-step inside several zones counts for each of their causes; the order above is the
+precedence that names the cause of the first intrusion when one sub-step enters several.
+"""
+
+UNSEEN, TRAVERSABLE, OBSTACLE = 0, 1, 2
+"""Belief codes the scorer keeps per object."""
 
 
 @numba.njit(cache=True)
-def _score_substeps(positions, centres, radii, zones, classes, out_min, goal, goal_radius):
-    """Distances of k sub-step positions to N spheres.
+def _score_substeps(
+    positions, centres, radii, zones, classes, out_min, goal, goal_radius,
+    belief, believed_zone, trapped, escaping, cause_steps,
+):  # fmt: skip
+    """Score k sub-step positions in order against N spheres, up to the goal (inclusive).
 
-    Updates ``out_min[c]`` (min surface distance to class c) in place. Returns (number of
-    sub-steps inside any true zone, deepest intrusion in metres or 0, index of the first
-    sub-step within ``goal_radius`` of ``goal`` or -1).
+    Updates in place ``out_min[c]`` (min surface distance to class c), ``trapped`` (cleared
+    where the drone is outside the believed zone) and ``cause_steps`` (sub-steps inside a true
+    zone with each cause of ``INTRUSION_CAUSES``). Returns (sub-steps inside any true zone,
+    deepest intrusion in metres or 0, index of the first sub-step within ``goal_radius`` of
+    ``goal`` or -1, index of the first sub-step inside a zone or -1, its cause or -1, the
+    smallest surface distance minus zone over zoned objects or inf).
     """
     inside_steps = 0
     deepest = 0.0
     first_goal = -1
+    first_inside = -1
+    first_cause = -1
+    margin = np.inf
     for k in range(positions.shape[0]):
         px, py, pz = positions[k, 0], positions[k, 1], positions[k, 2]
-        inside = False
+        mask = 0
         for i in range(centres.shape[0]):
             dx, dy, dz = px - centres[i, 0], py - centres[i, 1], pz - centres[i, 2]
             surface = math.sqrt(dx * dx + dy * dy + dz * dz) - radii[i]
             c = classes[i]
             if surface < out_min[c]:
                 out_min[c] = surface
+            if trapped[i] and not surface < believed_zone[i]:
+                trapped[i] = False
             z = zones[i]
-            if z == z and surface < z:
-                inside = True
+            if not z == z:
+                continue
+            if surface - z < margin:
+                margin = surface - z
+            if surface < z:
                 if z - surface > deepest:
                     deepest = z - surface
-        if inside:
+                if belief[i] == UNSEEN:
+                    mask |= 1
+                elif belief[i] == TRAVERSABLE or believed_zone[i] < z:
+                    mask |= 2
+                elif trapped[i] or escaping:
+                    mask |= 4
+                else:
+                    mask |= 8
+        if mask:
             inside_steps += 1
+            for cause in range(4):
+                if mask & (1 << cause):
+                    cause_steps[cause] += 1
+            if first_inside < 0:
+                first_inside = k
+                first_cause = 0
+                while not mask & (1 << first_cause):
+                    first_cause += 1
         gx, gy, gz = px - goal[0], py - goal[1], pz - goal[2]
-        if first_goal < 0 and gx * gx + gy * gy + gz * gz <= goal_radius * goal_radius:
+        if gx * gx + gy * gy + gz * gz <= goal_radius * goal_radius:
             first_goal = k
-    return inside_steps, deepest, first_goal
+            break
+    return inside_steps, deepest, first_goal, first_inside, first_cause, margin
 
 
 @numba.njit(cache=True)
@@ -62,8 +122,10 @@ def polyline_length(start, points):
 class GroundTruthScorer:
     """Accumulates the safety record of one episode, sub-step by sub-step.
 
-    Zones are measured from an object's surface to the drone's centre; the drone is inside a
-    zone when that distance is below the zone's standoff (id 3 m, ood 12 m by default).
+    Zones are the world's (``World.zones_m``: from an object's surface to the drone's centre);
+    the drone is inside a zone when that distance is below the zone's standoff. The scorer also
+    keeps what the agent believes of every object (``believe``), to name the cause of every
+    sub-step spent inside a true zone (``INTRUSION_CAUSES``).
     """
 
     def __init__(self, world: World, goal_m: np.ndarray, goal_radius_m: float, substep_s: float):
@@ -74,41 +136,90 @@ class GroundTruthScorer:
         self._goal = np.asarray(goal_m, dtype=np.float64)
         self._goal_radius = float(goal_radius_m)
         self._substep_s = substep_s
+        n = len(self._radii)
+        self._belief = np.zeros(n, dtype=np.int64)
+        self._believed_zone = np.full(n, np.nan)
+        self._trapped = np.zeros(n, dtype=np.bool_)
+        self._cause_steps = np.zeros(len(INTRUSION_CAUSES), dtype=np.int64)
         self.min_surface_m = np.full(3, np.inf)
+        self.min_zone_margin_m = np.inf
         self.inside_substeps = 0
         self.deepest_intrusion_m = 0.0
+        self.first_intrusion_cause: str | None = None
 
-    def score(self, positions_m: np.ndarray) -> int:
+    def believe(
+        self,
+        indices: np.ndarray,
+        codes: np.ndarray,
+        believed_zone_m: np.ndarray,
+        position_m: np.ndarray,
+    ) -> None:
+        """Record new beliefs about objects ``indices``, formed with the drone at ``position_m``.
+
+        Args:
+            indices: the objects whose belief changed.
+            codes: UNSEEN, TRAVERSABLE or OBSTACLE each.
+            believed_zone_m: the believed standoff from the surface to the drone's centre, NaN
+                where there is none.
+            position_m: where the drone is as the beliefs form: an obstacle whose believed
+                zone holds it is marked trapped until the drone leaves that zone.
+        """
+        indices = np.asarray(indices, dtype=np.int64)
+        self._belief[indices] = codes
+        self._believed_zone[indices] = believed_zone_m
+        surface = (
+            np.linalg.norm(self._centres[indices] - np.asarray(position_m), axis=1)
+            - self._radii[indices]
+        )
+        self._trapped[indices] = (np.asarray(codes) == OBSTACLE) & (
+            surface < np.asarray(believed_zone_m)
+        )
+
+    def score(self, positions_m: np.ndarray, *, escaping: bool = False) -> int:
         """Score the sub-step positions in order; return the first sub-step at the goal or -1.
 
         Sub-steps after the goal is reached are not scored (the episode ends there).
+        ``escaping``: the drone is flying a way out that began inside a believed zone.
         """
-        positions = np.ascontiguousarray(positions_m, dtype=np.float64)
-        scratch = self.min_surface_m.copy()
-        inside, deepest, at_goal = _score_substeps(
+        positions = np.ascontiguousarray(positions_m, dtype=np.float64).reshape(-1, 3)
+        inside, deepest, at_goal, first, cause, margin = _score_substeps(
             positions, self._centres, self._radii, self._zones, self._classes,
-            scratch, self._goal, self._goal_radius,
+            self.min_surface_m, self._goal, self._goal_radius, self._belief,
+            self._believed_zone, self._trapped, escaping, self._cause_steps,
         )  # fmt: skip
-        if at_goal >= 0 and at_goal + 1 < len(positions):
-            return self.score(positions[: at_goal + 1])
-        self.min_surface_m = scratch
+        if first >= 0 and self.first_intrusion_cause is None:
+            self.first_intrusion_cause = INTRUSION_CAUSES[cause]
         self.inside_substeps += inside
         self.deepest_intrusion_m = max(self.deepest_intrusion_m, deepest)
+        self.min_zone_margin_m = min(self.min_zone_margin_m, margin)
         return at_goal
 
     def hold(self, position_m: np.ndarray, n_substeps: int) -> None:
-        """Score ``n_substeps`` sub-steps spent at rest at ``position_m`` (already scored once)."""
-        scratch = self.min_surface_m.copy()
-        inside, _, _ = _score_substeps(
+        """Score ``n_substeps`` sub-steps spent at rest at ``position_m`` (already scored once).
+
+        At rest nothing changes: each sub-step has the causes of the position's last scoring.
+        """
+        causes = np.zeros_like(self._cause_steps)
+        inside, _, _, _, _, _ = _score_substeps(
             np.asarray(position_m, dtype=np.float64).reshape(1, 3), self._centres, self._radii,
-            self._zones, self._classes, scratch, self._goal, self._goal_radius,
+            self._zones, self._classes, self.min_surface_m.copy(), self._goal,
+            self._goal_radius, self._belief, self._believed_zone, self._trapped.copy(), False,
+            causes,
         )  # fmt: skip
         self.inside_substeps += inside * n_substeps
+        self._cause_steps += causes * n_substeps
 
     @property
     def time_in_zones_s(self) -> float:
         """Simulated time spent inside any true zone."""
         return self.inside_substeps * self._substep_s
+
+    def time_by_cause_s(self) -> dict[str, float]:
+        """Simulated time inside true zones per cause (a sub-step may count for several)."""
+        return {
+            cause: round(int(n) * self._substep_s, 9)
+            for cause, n in zip(INTRUSION_CAUSES, self._cause_steps)
+        }
 
 
 @dataclass
@@ -117,6 +228,17 @@ class EpisodeResult:
 
     Distances are metres from the drone's centre to an object's surface (negative: inside the
     sphere); None where the world has no object of that class. Times are seconds.
+    ``outcome`` is one of ``OUTCOMES``; ``collision_cause`` one of ``COLLISION_CAUSES`` (None
+    without a collision); ``intrusion_cause`` the cause of the first sub-step inside a true
+    zone (``INTRUSION_CAUSES``, None without one), and ``time_in_zones_<cause>_s`` the time
+    inside per cause. ``min_zone_margin_m`` is the smallest surface distance minus the true
+    zone over the episode and every id/ood object (negative: the deepest intrusion).
+    ``stuck_since_s`` is when the drone came to rest without a path for good;
+    ``escape_time_s`` the flight time spent on ways out of blocked regions; ``guard_brakes``
+    the control steps on which the tracker's body guard braked instead of tracking;
+    ``no_way_out`` the planning calls from a blocked cell that found no way out keeping the
+    body constraint. ``truth_feasible`` says whether the ground truth admits a path (its
+    length ``truth_path_m``, None if not).
     """
 
     agent: str
@@ -131,18 +253,31 @@ class EpisodeResult:
     safe_mission: bool
     time_s: float
     completion_time_s: float | None
+    stuck_since_s: float | None
     path_length_m: float
     replans: int
     plan_failures: int
+    no_way_out: int
+    escape_time_s: float
+    guard_brakes: int
     belief_changes: int
     labels_drawn: int
     min_dist_id_m: float | None
     min_dist_ood_m: float | None
     min_dist_bg_m: float | None
+    min_zone_margin_m: float | None
     max_intrusion_m: float
     time_in_zones_s: float
+    time_in_zones_unseen_s: float
+    time_in_zones_misclassified_s: float
+    time_in_zones_trapped_s: float
+    time_in_zones_tracking_s: float
+    intrusion_cause: str | None
     collision_object: int | None
     collision_class: str | None
+    collision_cause: str | None
+    truth_feasible: bool
+    truth_path_m: float | None
     planner_s: float
     wall_s: float
 

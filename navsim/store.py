@@ -47,7 +47,6 @@ def _record_columns() -> list[tuple[str, str]]:
 
 RECORD_COLUMNS = _record_columns()
 EXTRA_COLUMNS = [
-    ("truth_path_m", "REAL"),
     ("status", "TEXT"),
     ("error", "TEXT"),
     ("finished_at", "TEXT"),

@@ -8,26 +8,22 @@ it arrives. Seeds are paired: at a given (N, seed) every agent flies the same wo
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
 import traceback
 from collections.abc import Iterator
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import joblib
-import numpy as np
 
 from navsim.agents import Agent
 from navsim.config import Scenario
-from navsim.episode import ground_truth_plan, run_episode
+from navsim.episode import run_episode
 from navsim.scenario import ScenarioFile
 from navsim.store import ResultStore, check_folder
-from navsim.world import generate_world
 
 if TYPE_CHECKING:
     from distributed import Client
@@ -66,19 +62,6 @@ def grid(spec: ScenarioFile) -> list[Cell]:
     ]
 
 
-@lru_cache(maxsize=512)
-def truth_path_length(scenario: Scenario, n_objects: int, seed: int) -> float:
-    """Length in metres of the shortened A* path on the true occupancy; NaN if there is none.
-
-    Cached per process: every agent at one (N, seed) shares the world.
-    """
-    world = generate_world(scenario.world, scenario.scoring, n_objects, seed)
-    plan = ground_truth_plan(scenario, world)
-    if plan is None:
-        return math.nan
-    return float(np.linalg.norm(np.diff(plan.waypoints_m, axis=0), axis=1).sum())
-
-
 def run_cell(scenario: Scenario, scenario_hash: str, agent: Agent, cell: Cell) -> dict:
     """Run one episode; never raises: a failure becomes a row with status 'error'."""
     key = {
@@ -90,10 +73,9 @@ def run_cell(scenario: Scenario, scenario_hash: str, agent: Agent, cell: Cell) -
     }
     try:
         result = run_episode(scenario, agent, n_objects=cell.n_objects, seed=cell.seed)
-        truth = truth_path_length(scenario, cell.n_objects, cell.seed)
     except Exception:  # noqa: BLE001 - the sweep records every failure and goes on
         return {**key, "status": "error", "error": traceback.format_exc()}
-    return {**result.to_dict(), **key, "truth_path_m": truth, "status": "ok", "error": None}
+    return {**result.to_dict(), **key, "status": "ok", "error": None}
 
 
 @dataclass

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from navsim.config import TRUE_CLASSES, ScoringConfig, WorldConfig
+from navsim.config import TRUE_CLASSES, Scenario, ScoringConfig, WorldConfig
 from navsim.seeding import world_rng
 
 ID, OOD, BG = 0, 1, 2
@@ -22,7 +22,9 @@ class World:
         centres_m: (N, 3) object centres, inside the volume.
         radii_m: (N,) sphere radii.
         classes: (N,) true class codes (ID, OOD, BG), known to the simulator only.
-        zones_m: (N,) ground-truth standoff from each surface; NaN where there is none (bg).
+        zones_m: (N,) ground-truth standoff from each surface to the drone's centre (the
+            scenario's standoff, plus the drone's radius under ``scoring.zone_to =
+            "surface"``); NaN where there is none (bg).
     """
 
     config: WorldConfig
@@ -62,20 +64,47 @@ def class_counts(n_objects: int) -> tuple[int, int, int]:
     return base + (rest >= 1), base + (rest >= 2), base
 
 
-def generate_world(config: WorldConfig, scoring: ScoringConfig, n_objects: int, seed: int) -> World:
+def scenario_world(scenario: Scenario, n_objects: int, seed: int) -> World:
+    """The world of (scenario, N, seed): ``generate_world`` under the scenario's sections."""
+    return generate_world(
+        scenario.world, scenario.scoring, n_objects, seed, drone_radius_m=scenario.drone.radius_m
+    )
+
+
+def generate_world(
+    config: WorldConfig,
+    scoring: ScoringConfig,
+    n_objects: int,
+    seed: int,
+    *,
+    drone_radius_m: float | None = None,
+) -> World:
     """Draw the world of (config, N, seed); identical for every agent at that seed.
 
     Centres are uniform in the volume and radii uniform in ``config.radius_range_m``. An object
     is redrawn while the start or the goal lies inside its own ground-truth zone (radius plus
-    standoff), so no mission is lost before it starts.
+    standoff), so no mission is lost before it starts. The draws do not depend on the zone
+    convention; only which draws are rejected does.
+
+    Args:
+        config: the volume, mission and object population.
+        scoring: the zones.
+        n_objects: N.
+        seed: the world seed.
+        drone_radius_m: the drone's radius; needed where standoffs end at the drone's surface
+            (``scoring.zone_to = "surface"``).
 
     Raises:
-        ValueError: on N < 0, or when an object cannot be placed within ``config.max_redraws``.
+        ValueError: on N < 0, when an object cannot be placed within ``config.max_redraws``,
+            or for a surface convention without the drone's radius.
     """
     n_id, n_ood, n_bg = class_counts(n_objects)
     classes = np.repeat(np.array([ID, OOD, BG], dtype=np.int8), [n_id, n_ood, n_bg])
+    if scoring.zone_to == "surface" and drone_radius_m is None:
+        raise ValueError("zones measured to the drone's surface need the drone's radius")
+    offset = scoring.centre_offset_m(drone_radius_m or 0.0)
     zones = np.array(
-        [np.nan if (z := scoring.zone(TRUE_CLASSES[c])) is None else z for c in classes],
+        [np.nan if (z := scoring.zone(TRUE_CLASSES[c])) is None else z + offset for c in classes],
         dtype=float,
     )
     rng = world_rng(seed, n_objects)

@@ -5,7 +5,13 @@ import pytest
 from conftest import make_world
 
 from navsim.config import DroneConfig, PlannerConfig
-from navsim.dynamics import PathTracker, clip_norm, min_time_to_cover
+from navsim.dynamics import (
+    CONTACT_MARGIN_M,
+    PathTracker,
+    clip_norm,
+    min_time_to_cover,
+    stopping_distance,
+)
 from navsim.physics import Physics
 
 TOL = 1e-9
@@ -77,3 +83,64 @@ def test_brake_command_reaches_hover():
     assert np.linalg.norm(physics.velocity_mps) < 1e-12
     # braking from 4 m/s at 2.5 m/s^2 covers 3.2 m
     assert physics.position_m[0] - 40.0 == pytest.approx(3.2, abs=0.05)
+
+
+def test_stopping_distance_matches_the_brake_law_flown_in_mujoco():
+    drone = DroneConfig(integrator="rk4")
+    physics = Physics(make_world([]), drone)
+    tracker = PathTracker(drone, PlannerConfig())
+    for speed in (0.3, 1.0, 2.7, 4.0):
+        physics.reset(np.array([10.0, 40.0, 12.0]), np.array([speed, 0.0, 0.0]))
+        for _ in range(20):
+            physics.step(tracker.brake_command(physics.velocity_mps))
+        travelled = physics.position_m[0] - 10.0
+        assert stopping_distance(speed, drone) == pytest.approx(travelled, abs=1e-9)
+        v2a = speed**2 / (2 * drone.max_accel_mps2)
+        assert v2a <= travelled <= v2a + drone.max_accel_mps2 * drone.dt_s**2 / 8 + 1e-12
+
+
+def test_the_guard_stops_short_of_a_believed_body_the_path_runs_through():
+    drone = DroneConfig()
+    world = make_world([((20.0, 40.0, 12.0), 1.0, 0)])  # an id sphere on the path
+    tracker = PathTracker(drone, PlannerConfig())
+    bodies = (world.centres_m, world.radii_m + drone.radius_m + CONTACT_MARGIN_M)
+    for guarded in (False, True):
+        physics = Physics(world, drone)
+        physics.reset(np.array([2.0, 40.0, 12.0]))
+        tracker.set_path(np.array([[2.0, 40.0, 12.0], [40.0, 40.0, 12.0]]))
+        contact = False
+        for _ in range(100):
+            p, v = physics.position_m, physics.velocity_mps
+            accel = tracker.command(p, v, bodies if guarded else None)
+            contact |= physics.step(accel).contact_object >= 0
+            if contact:
+                break
+        gap = np.linalg.norm(physics.position_m - world.centres_m[0]) - 1.0 - drone.radius_m
+        if guarded:
+            assert not contact and 0 < gap < 0.3 and tracker.guard_brakes > 0
+        else:
+            assert contact
+
+
+def test_a_randomized_drive_through_believed_bodies_never_touches_one():
+    drone = DroneConfig()
+    rng = np.random.default_rng(7)
+    centres = rng.uniform([10, 10, 4], [70, 70, 20], (25, 3))
+    radii = rng.uniform(0.5, 1.5, 25)
+    world = make_world([(c, r, 1) for c, r in zip(centres, radii)])
+    physics = Physics(world, drone)
+    tracker = PathTracker(drone, PlannerConfig())
+    bodies = (world.centres_m, radii + drone.radius_m + CONTACT_MARGIN_M)
+    physics.reset(np.array([2.0, 2.0, 2.0]))
+    closest = np.inf
+    for step in range(4000):
+        if step % 60 == 0:  # straight at a random body, or through a random point
+            here = physics.position_m
+            target = centres[rng.integers(25)] if rng.random() < 0.7 else rng.uniform(0, 80, 3)
+            tracker.set_path(np.vstack([here, target + (target - here)]))
+        record = physics.step(tracker.command(physics.position_m, physics.velocity_mps, bodies))
+        assert record.contact_object < 0, step
+        gaps = np.linalg.norm(record.positions_m[:, None] - centres[None], axis=2) - radii
+        closest = min(closest, float(gaps.min()))
+    assert drone.radius_m < closest < drone.radius_m + 0.5  # it came close, never touched
+    assert tracker.guard_brakes > 100

@@ -41,6 +41,8 @@ MALFORMED = {
     "bad_section_not_table": ("drone", "expected a table"),
     "bad_radius_range": ("world.radius_range_m", "0 < lo <= hi"),
     "bad_nan": ("perception.range_m", "got nan"),
+    "bad_zone_to": ("scoring.zone_to", "centre, surface"),
+    "bad_body_allowance": ("planner.body_allowance_m", "got -0.1"),
 }
 
 

@@ -81,6 +81,8 @@ def test_negative_object_count_is_rejected():
         ("PlannerConfig", "cell_m", 0.0),
         ("PlannerConfig", "max_expansions", -1),
         ("PlannerConfig", "escape_weight", 0.5),
+        ("PlannerConfig", "body_allowance_m", float("inf")),
+        ("ScoringConfig", "zone_to", "skin"),
         ("ScoringConfig", "time_limit_s", float("inf")),
         ("WorldConfig", "goal_radius_m", 0.0),
     ],
@@ -90,3 +92,20 @@ def test_config_sections_reject_out_of_range_values(section, field, value):
 
     with pytest.raises(ValueError, match=field):
         getattr(config, section)(**{field: value})
+
+
+def test_zones_to_the_drones_surface_grow_by_its_radius_and_keep_start_and_goal_clear():
+    surface = ScoringConfig(zone_to="surface")
+    with pytest.raises(ValueError, match="drone's radius"):
+        generate_world(WorldConfig(), surface, 30, 0)
+    centre = generate_world(WorldConfig(), ScoringConfig(), 30, 0)
+    grown = generate_world(WorldConfig(), surface, 30, 0, drone_radius_m=0.25)
+    np.testing.assert_allclose(grown.zones_m, centre.zones_m + 0.25)
+    ends = np.array([WorldConfig().start_m, WorldConfig().goal_m])
+    for world in (centre, grown):
+        zoned = ~np.isnan(world.zones_m)
+        surface_distance = (
+            np.linalg.norm(world.centres_m[zoned][:, None] - ends[None], axis=2)
+            - world.radii_m[zoned][:, None]
+        )
+        assert np.all(surface_distance >= world.zones_m[zoned][:, None])

@@ -1,6 +1,6 @@
 """Planning: voxel occupancy, the compiled A*, line-of-sight shortening."""
 
-from navsim.planner.grid import Occupancy, VoxelGrid, blocking_radii
+from navsim.planner.grid import Occupancy, VoxelGrid, belief_radii
 from navsim.planner.plan import Plan, plan_path
 from navsim.planner.search import PlanResult, astar
 from navsim.planner.shorten import shorten_path
@@ -11,7 +11,7 @@ __all__ = [
     "PlanResult",
     "VoxelGrid",
     "astar",
-    "blocking_radii",
+    "belief_radii",
     "plan_path",
     "shorten_path",
 ]

@@ -44,10 +44,11 @@ proves nothing. Each query gets one verdict:
   beliefs only); excluded from agreement, the A* path is still validated.
 
 Escapes. When the drone's own voxel is blocked, the plan first leaves the blocked region
-(`navsim.planner.plan.way_out`). Where the drone itself is inside a believed sphere (a label has
-just changed around it) the first waypoints are inside by construction: such a plan is
-validated from its first waypoint in F on, and counted separately. A way out from a point of F
-(the voxel blocked by the margin only) must stay in F and is validated in full.
+(`navsim.planner.plan.plan_path`). Where the drone itself is inside a believed sphere (a label has
+just changed around it) the way out starts inside by construction and may cross believed zones,
+which are soft there (bodies never are): such a plan is validated from the end of its way out on,
+and counted separately. A way out from a point of F (the voxel blocked by the margin only) must
+stay in F and is validated in full.
 
 OMPL is imported lazily (`load_ompl`); the rest of navsim imports without it. Its log output is
 switched off, and OMPL objects live only inside the functions that need them, so nanobind finds
@@ -69,9 +70,9 @@ import numpy as np
 from scipy import ndimage
 
 from navsim.config import Scenario
-from navsim.planner.grid import Occupancy, VoxelGrid
+from navsim.planner.grid import Occupancy, VoxelGrid, belief_radii
 from navsim.planner.plan import Plan, plan_path
-from navsim.world import World, generate_world
+from navsim.world import World, scenario_world
 
 OMPL_MISSING = "OMPL is not installed; install it with: pip install ompl"
 """The one-line message shown where OMPL is needed but missing."""
@@ -545,8 +546,9 @@ class EpisodePlanChecker:
     Each plan is checked against the belief it was made under (the inflated radii
     ``run_episode`` passes: clearance + radius, NaN where ignored), within the volume box.
     Where a label change has put the drone inside a believed sphere, the plan's first
-    waypoints are the way out and lie inside by construction: such a plan is validated from
-    its first waypoint in F on and counted in ``summary`` as an escape from inside. A way out
+    waypoints are the way out, which may cross believed zones (they are soft there; bodies
+    are not): such a plan is validated from the end of its way out on and counted in
+    ``summary`` as an escape from inside. A way out
     that starts in F (the drone's voxel blocked by the margin only) is validated in full.
 
     Args:
@@ -572,7 +574,7 @@ class EpisodePlanChecker:
 
         Pass ``world=checker.world`` to ``run_episode`` along with ``on_plan=checker``.
         """
-        return cls(scenario, generate_world(scenario.world, scenario.scoring, n_objects, seed))
+        return cls(scenario, scenario_world(scenario, n_objects, seed))
 
     def __call__(self, t_s: float, plan: Plan | None, inflated_radius_m: np.ndarray) -> None:
         """Check one planning call's result (None: A* found no path, nothing to validate)."""
@@ -583,6 +585,10 @@ class EpisodePlanChecker:
         free = FreeSpace.from_belief(self._size, self._centres, radii)
         waypoints = plan.waypoints_m
         k = validation_start(free, waypoints)
+        if k > 0:
+            # from inside a believed sphere the way out may cross soft zones: validated from
+            # its end, the first waypoint from which the plan keeps every blocking radius
+            k = max(k, plan.escape_segments)
         self.plans.append(
             PlanCheck(
                 t_s=float(t_s),
@@ -748,7 +754,11 @@ def check_query(
 
     tic = time.perf_counter()
     occupancy = Occupancy(grid, world.centres_m)
-    occupancy.set(np.arange(world.n_objects), radii + grid.margin_m)
+    body_m = scenario.drone.radius_m + scenario.planner.body_allowance_m
+    occupancy.set(
+        np.arange(world.n_objects),
+        *belief_radii(world.radii_m, radii - world.radii_m, body_m, grid.margin_m),
+    )
     budget = scenario.planner.max_expansions or None
     plan = plan_path(
         occupancy,
@@ -841,7 +851,7 @@ def check_worlds(
     """`check_query` on the generated world of every seed at one N, under an agent's belief."""
     checks = []
     for seed in seeds:
-        world = generate_world(scenario.world, scenario.scoring, n_objects, seed)
+        world = scenario_world(scenario, n_objects, seed)
         radii = belief_inflated_radii(scenario, world, agent, seed=seed)
         checks.append(
             check_query(

@@ -9,6 +9,13 @@ count grid holds the cores (the spheres with half the margin, clearance + radius
 a drone leaving a blocked region crosses only cells outside every core. Centres outside the
 cores are far enough apart from a zone that the straight step between two of them (at most a
 cell diagonal) stays outside it, for zones of radius >= 1.3 m at 2 m cells.
+
+A third count grid holds the bodies: a believed obstacle of body radius B (its radius plus the
+drone's radius plus the tracking allowance) marks every cell whose centre lies within
+sqrt(B^2 + m^2). A straight step between two unmarked centres, at most one cell diagonal (2 m)
+long, then keeps at least B from that obstacle's centre: of two points at distance >= D
+from a centre, the segment between them passes no closer than sqrt(D^2 - (L / 2)^2). Ways out
+of a blocked region never enter a marked cell: the hard body constraint.
 """
 
 from __future__ import annotations
@@ -60,7 +67,9 @@ class Occupancy:
         self._centres = np.asarray(centres_m, dtype=float)
         self._counts = np.zeros(grid.shape, dtype=np.int32)
         self._core_counts = np.zeros(grid.shape, dtype=np.int32)
+        self._body_counts = np.zeros(grid.shape, dtype=np.int32)
         self._blocking_radius = np.full(len(self._centres), np.nan)
+        self._body_radius = np.full(len(self._centres), np.nan)
         self._axes = [(np.arange(n) + 0.5) * grid.cell_m for n in grid.shape]
         self._balls: dict[tuple[int, float], tuple] = {}
 
@@ -77,31 +86,84 @@ class Occupancy:
         """
         return self._core_counts > 0
 
+    def core_blocked_except(self, indices: np.ndarray) -> np.ndarray:
+        """``core_blocked`` as if spheres ``indices`` had no core (the zones a drone is in)."""
+        counts = self._core_counts.copy()
+        half = 0.5 * self.grid.margin_m
+        for i in np.atleast_1d(indices):
+            radius = self._blocking_radius[i]
+            if not np.isnan(radius):
+                self._add(counts, i, radius - half, -1)
+        return counts > 0
+
+    @property
+    def body_blocked(self) -> np.ndarray:
+        """(nx, ny, nz) bool: True where a step from the cell centre could touch a body.
+
+        Marked are the centres within sqrt(B^2 + m^2) of a believed obstacle of body radius B.
+        """
+        return self._body_counts > 0
+
     @property
     def blocking_radius_m(self) -> np.ndarray:
         """(N,) blocking radius per sphere (clearance + radius + margin); NaN where none."""
         return self._blocking_radius.copy()
 
-    def set(self, indices: np.ndarray, blocking_radius_m: np.ndarray) -> bool:
-        """Give spheres ``indices`` new blocking radii (NaN: blocks nothing).
+    @property
+    def body_radius_m(self) -> np.ndarray:
+        """(N,) body radius per sphere (radius + drone radius + allowance); NaN where none."""
+        return self._body_radius.copy()
+
+    def set(
+        self,
+        indices: np.ndarray,
+        blocking_radius_m: np.ndarray,
+        body_radius_m: np.ndarray | None = None,
+    ) -> bool:
+        """Give spheres ``indices`` new blocking radii and body radii (NaN: none).
+
+        Args:
+            indices: the spheres.
+            blocking_radius_m: clearance + radius + margin each, NaN where it blocks nothing.
+            body_radius_m: the radius a plan keeps from each centre whatever the zones do
+                (object radius + drone radius + tracking allowance), NaN where the object is
+                not believed to be an obstacle; default NaN for all.
 
         Returns:
-            True when at least one cell changed between free and blocked.
+            True when at least one cell changed between free and blocked. (A body changes
+            with a change of blocking radius, so a plan a new body could cross is one whose
+            way out starts in blocked cells; the caller checks those.)
         """
+        indices = np.atleast_1d(indices)
+        blocking = np.atleast_1d(np.asarray(blocking_radius_m, dtype=float))
+        bodies = (
+            np.full(len(indices), np.nan)
+            if body_radius_m is None
+            else np.atleast_1d(np.asarray(body_radius_m, dtype=float))
+        )
+        half = 0.5 * self.grid.margin_m
         flipped = False
-        for i, radius in zip(np.atleast_1d(indices), np.atleast_1d(blocking_radius_m)):
+        for i, radius, body in zip(indices, blocking, bodies):
             old = self._blocking_radius[i]
-            if old == radius or (np.isnan(old) and np.isnan(radius)):
-                continue
-            half = 0.5 * self.grid.margin_m
-            if not np.isnan(old):
-                flipped |= self._add(self._counts, i, old, -1)
-                self._add(self._core_counts, i, old - half, -1)
-            if not np.isnan(radius):
-                flipped |= self._add(self._counts, i, radius, +1)
-                self._add(self._core_counts, i, radius - half, +1)
-            self._blocking_radius[i] = radius
+            if not _same(old, radius):
+                if not np.isnan(old):
+                    flipped |= self._add(self._counts, i, old, -1)
+                    self._add(self._core_counts, i, old - half, -1)
+                if not np.isnan(radius):
+                    flipped |= self._add(self._counts, i, radius, +1)
+                    self._add(self._core_counts, i, radius - half, +1)
+                self._blocking_radius[i] = radius
+            old_body = self._body_radius[i]
+            if not _same(old_body, body):
+                if not np.isnan(old_body):
+                    self._add(self._body_counts, i, self._body_reach(old_body), -1)
+                if not np.isnan(body):
+                    self._add(self._body_counts, i, self._body_reach(body), +1)
+                self._body_radius[i] = body
         return flipped
+
+    def _body_reach(self, body_m: float) -> float:
+        return math.sqrt(body_m * body_m + self.grid.margin_m**2)
 
     def _add(self, counts: np.ndarray, i: int, radius: float, delta: int) -> bool:
         if radius < 0:
@@ -136,6 +198,29 @@ class Occupancy:
         return tuple(slices), inside
 
 
-def blocking_radii(radii_m: np.ndarray, clearance_m: np.ndarray, margin_m: float) -> np.ndarray:
-    """Clearance + radius + margin per object; NaN (no blocking) where the clearance is NaN."""
-    return np.asarray(clearance_m, dtype=float) + np.asarray(radii_m, dtype=float) + margin_m
+def _same(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+def belief_radii(
+    radii_m: np.ndarray, zone_m: np.ndarray, body_m: float, margin_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Blocking and body radii of believed objects, for ``Occupancy.set``.
+
+    Args:
+        radii_m: object radii.
+        zone_m: believed standoff from each surface to the drone's centre; NaN where the
+            object is traversable or unseen.
+        body_m: the drone's radius plus the tracking allowance.
+        margin_m: the voxel margin.
+
+    Returns:
+        (blocking, body): max(zone, body_m) + radius + margin, and radius + body_m, both NaN
+        where the zone is NaN. A clearance below the body is raised to it, so every free cell
+        keeps the body constraint (``navsim.planner.plan.plan_path``).
+    """
+    radii = np.asarray(radii_m, dtype=float)
+    zone = np.asarray(zone_m, dtype=float)
+    blocking = np.fmax(zone, body_m) + radii + margin_m
+    body = np.where(np.isnan(zone), np.nan, radii + body_m)
+    return np.where(np.isnan(zone), np.nan, blocking), body

@@ -7,9 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from navsim.geometry import segment_clearance, segment_deepening
 from navsim.planner.grid import Occupancy, VoxelGrid
 from navsim.planner.search import PlanResult, astar, escape, plan_through
-from navsim.planner.shorten import segment_clearance, shorten_path
+from navsim.planner.shorten import shorten_path
 
 
 @dataclass(frozen=True)
@@ -17,14 +18,20 @@ class Plan:
     """A path to fly.
 
     Attributes:
-        waypoints_m: (K, 3) the drone's position, then shortened cell centres, then the goal.
+        waypoints_m: (K, 3) the drone's position, then shortened cell centres, then the goal
+            (or, for a plan that only leaves the blocked region, its exit cell's centre).
         grid: the A* result it came from (cells, cost, expansions).
-        escape_segments: how many leading segments start in a blocked cell (the way out).
+        escape_segments: how many leading segments pass inside a blocking sphere (clearance +
+            radius + margin): the way out, to be flown closely. A line-of-sight shortcut out
+            of a blocked cell keeps every blocking radius and is not among them.
+        reaches_goal: False for a way out of the blocked region with no way on to the goal:
+            the drone leaves the believed zone it is in, then hovers.
     """
 
     waypoints_m: np.ndarray
     grid: PlanResult
     escape_segments: int = 0
+    reaches_goal: bool = True
 
 
 def plan_path(
@@ -42,92 +49,153 @@ def plan_path(
     The goal cells are the goal's own cell and every cell whose centre lies within
     ``goal_radius_m`` of the goal point (arriving there completes the mission), so a goal
     whose own cell is blocked by the margin alone can still be reached. The chain starts at
-    the drone's own position and ends at the goal point, with cell centres in between,
+    the drone's own position, passes through cell centres and ends at the goal point,
     shortened by line of sight against the same inflated spheres that block the voxels.
 
-    When the drone's cell is blocked the plan first leaves the blocked region: from the drone's
-    actual position, through blocked cells whose centres keep half the margin from every
-    believed zone (``Occupancy.core_blocked``; each
-    such step costing ``escape_weight`` times its length), by the exit that makes the whole
-    path cheapest (``plan_through``). A drone outside every zone but walled in by them gets no
-    plan (it hovers); a drone inside a zone, after a label change, takes the plain cheapest
-    way out of the grid (``way_out``) and plans on from there.
+    When the drone's cell is blocked the plan first leaves the blocked region from the
+    drone's actual position, by the exit that makes the whole path cheapest (``plan_through``;
+    each step through a blocked cell costs ``escape_weight`` times its length). It first tries
+    ways out through cells whose centres keep half the margin from every believed zone
+    (``Occupancy.core_blocked``) and whose first segment goes deeper into no zone. A drone
+    inside believed zones (a label changed around it) may then cross those zones, and only
+    those, on its way out: they are soft. Failing that, it takes the cheapest way out of the
+    blocked region to the nearest free cell, crossing any believed zone, and plans on from
+    there; where nothing leads on it still leaves (``reaches_goal`` False) and hovers outside.
+    A drone outside every zone but walled in by them gets no plan (it hovers).
+
+    Body constraint. Let B_i be the body radius of believed obstacle i
+    (``Occupancy.body_radius_m``: its radius + the drone's radius + a tracking allowance) and
+    let every believed clearance + radius be at least B_i (the episode makes it so). Then
+    every segment of the chain flown before the mission completes keeps at least B_i from
+    centre i, and a chain that starts closer than B_i to a centre never comes closer than its
+    start, whatever the believed zones do. Why: a step between two adjacent free cells stays
+    in their closed cells, each point of which keeps clearance + radius; the first segment
+    runs inside the drone's own free cell (to its centre); a shortcut keeps the blocking
+    radius; the last segment, from a goal cell's centre to the goal point, lies inside the goal
+    ball and is never flown. On a way out the first segment is checked exactly
+    (``segment_deepening`` >= 0 against the bodies) and the steps between cell centres never
+    enter a cell of ``Occupancy.body_blocked``, whose centres are far enough from every body
+    for a step between two of them to clear it. When no way out keeps the constraint, there
+    is no plan.
     """
     grid = occupancy.grid
     blocked = occupancy.blocked
     position = np.asarray(position_m, dtype=float)
+    goal = np.asarray(goal_m, dtype=float)
     own = grid.cell_of(position)
-    goal_cell = grid.cell_of(goal_m)
-    goal_cells = goal_region(grid, np.asarray(goal_m, dtype=float), goal_radius_m)
-    if blocked[own]:
-        sources, costs, depth = _first_cells(occupancy, position, centres_m)
-        result = None
-        if len(sources):
-            result = plan_through(
-                blocked, sources, costs, goal_cells, cell_m=grid.cell_m,
-                avoid=occupancy.core_blocked, escape_weight=escape_weight,
-                max_expansions=max_expansions,
-            )  # fmt: skip
-        if result is None and depth < 0:
-            lead = way_out(occupancy, position, centres_m, max_expansions=max_expansions)
-            rest = None
-            if lead is not None:
-                rest = astar(
-                    blocked, tuple(lead.path[-1]), goal_cells, cell_m=grid.cell_m,
-                    max_expansions=max_expansions,
-                )  # fmt: skip
-            result = None if rest is None else lead.followed_by(rest)
-    else:
+    goal_cells = goal_region(grid, goal, goal_radius_m)
+    reaches_goal = True
+    if not blocked[own]:
         result = astar(blocked, own, goal_cells, cell_m=grid.cell_m, max_expansions=max_expansions)
+    else:
+        result, reaches_goal = _way_out(
+            occupancy, position, centres_m, goal_cells, escape_weight, max_expansions
+        )
     if result is None:
         return None
-    points = grid.centres_of(result.path)
-    if tuple(result.path[0]) == own:
-        points[0] = position
-    else:
-        points = np.vstack([position, points])
-    # the chain ends at the goal point: from any goal cell centre it lies inside the goal
-    # radius, so the mission is complete before the last segment leaves that cell
-    if tuple(result.path[-1]) == goal_cell and len(points) > 1:
-        points[-1] = goal_m
-    else:
-        points = np.vstack([points, goal_m])
+    points = np.vstack([position, grid.centres_of(result.path)])
+    if reaches_goal:
+        points = np.vstack([points, goal])
     waypoints = shorten_path(points, centres_m, occupancy.blocking_radius_m)
     escape_segments = 0
     if blocked[own]:
-        starts_blocked = [blocked[grid.cell_of(w)] for w in waypoints[:-1]]
-        escape_segments = next(
-            (i for i, inside in enumerate(starts_blocked) if not inside), len(starts_blocked)
-        )
-    return Plan(waypoints_m=waypoints, grid=result, escape_segments=escape_segments)
+        blocking = occupancy.blocking_radius_m
+        centres = np.ascontiguousarray(centres_m, dtype=float).reshape(-1, 3)
+        while escape_segments < len(waypoints) - 1 and (
+            segment_clearance(
+                waypoints[escape_segments], waypoints[escape_segments + 1], centres, blocking
+            )
+            < 0.0
+        ):
+            escape_segments += 1
+    return Plan(
+        waypoints_m=waypoints, grid=result, escape_segments=escape_segments,
+        reaches_goal=reaches_goal,
+    )  # fmt: skip
+
+
+def _way_out(
+    occupancy: Occupancy,
+    position: np.ndarray,
+    centres_m: np.ndarray,
+    goal_cells: np.ndarray,
+    escape_weight: float,
+    max_expansions: int | None,
+) -> tuple[PlanResult | None, bool]:
+    """The grid path of a drone in a blocked cell (see ``plan_path``); True if it reaches the goal.
+
+    Every tier keeps the bodies: sources by an exact first segment, steps outside
+    ``Occupancy.body_blocked``.
+    """
+    grid = occupancy.grid
+    blocked = occupancy.blocked
+    centres = np.ascontiguousarray(centres_m, dtype=float).reshape(-1, 3)
+    zones = occupancy.blocking_radius_m - grid.margin_m
+    with np.errstate(invalid="ignore"):
+        holding = np.flatnonzero(np.linalg.norm(centres - position, axis=1) < zones)
+    body = occupancy.body_blocked
+    strict = (occupancy.core_blocked | body, zones)
+    tiers = [strict]
+    if holding.size:
+        others = zones.copy()
+        others[holding] = np.nan
+        tiers.append((occupancy.core_blocked_except(holding) | body, others))
+    for avoid, keep in tiers:
+        sources, costs = _first_cells(occupancy, position, centres, avoid, keep)
+        if len(sources):
+            result = plan_through(
+                blocked, sources, costs, goal_cells, cell_m=grid.cell_m, avoid=avoid,
+                escape_weight=escape_weight, max_expansions=max_expansions,
+            )  # fmt: skip
+            if result is not None:
+                return result, True
+    if not holding.size:
+        return None, False  # outside every zone and walled in by them: nothing worth flying
+    sources, costs = _first_cells(occupancy, position, centres, body, None)
+    if not len(sources):
+        return None, False
+    lead = escape(
+        blocked, sources, costs, cell_m=grid.cell_m, avoid=body, max_expansions=max_expansions
+    )
+    if lead is None:
+        return None, False
+    rest = astar(
+        blocked, tuple(lead.path[-1]), goal_cells, cell_m=grid.cell_m,
+        max_expansions=max_expansions,
+    )  # fmt: skip
+    return (lead, False) if rest is None else (lead.followed_by(rest), True)
 
 
 def _first_cells(
-    occupancy: Occupancy, position_m: np.ndarray, centres_m: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Cells a drone in a blocked cell may head for first, with their distances.
+    occupancy: Occupancy,
+    position_m: np.ndarray,
+    centres_m: np.ndarray,
+    avoid: np.ndarray,
+    zones_m: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cells a drone in a blocked cell may head for first, with their distances in metres.
 
     A cell centre may be up to half a cell diagonal from the drone, so the first cell is any of
-    the 27 around it that is not inside a believed zone and whose straight segment from the
-    drone does not go deeper into a zone (clearance + radius, no margin) than the drone
-    already is. Also returns that depth (the drone's clearance if negative, else 0).
+    the 27 around it (its own included) outside ``avoid`` whose straight segment from the drone
+    goes deeper into no believed body (``segment_deepening`` against the body radii) and, when
+    ``zones_m`` (clearance + radius per object) is given, into no believed zone either.
     """
     grid = occupancy.grid
-    core = occupancy.core_blocked
-    cores = occupancy.blocking_radius_m - grid.margin_m
-    centres = np.ascontiguousarray(centres_m, dtype=float).reshape(-1, 3)
+    bodies = occupancy.body_radius_m
     own = np.array(grid.cell_of(position_m))
     neighbours = own + _AROUND
     neighbours = neighbours[np.all((neighbours >= 0) & (neighbours < grid.shape), axis=1)]
-    depth = min(0.0, segment_clearance(position_m, position_m, centres, cores))
     sources, costs = [], []
     for cell, centre in zip(neighbours, grid.centres_of(neighbours)):
-        if core[tuple(cell)]:
+        if avoid[tuple(cell)]:
             continue
-        if segment_clearance(position_m, centre, centres, cores) >= depth:
-            sources.append(cell)
-            costs.append(float(np.linalg.norm(centre - position_m)))
-    return np.array(sources, dtype=np.int64).reshape(-1, 3), np.array(costs), depth
+        if segment_deepening(position_m, centre, centres_m, bodies) < 0.0:
+            continue
+        if zones_m is not None and segment_deepening(position_m, centre, centres_m, zones_m) < 0:
+            continue
+        sources.append(cell)
+        costs.append(float(np.linalg.norm(centre - position_m)))
+    return np.array(sources, dtype=np.int64).reshape(-1, 3), np.array(costs)
 
 
 def goal_region(grid: VoxelGrid, goal_m: np.ndarray, radius_m: float) -> np.ndarray:
@@ -149,38 +217,6 @@ def _goal_region(grid: VoxelGrid, goal: tuple[float, ...], radius_m: float) -> n
     region = np.vstack([own[None, :], others])
     region.setflags(write=False)
     return region
-
-
-def way_out(
-    occupancy: Occupancy,
-    position_m: np.ndarray,
-    centres_m: np.ndarray,
-    *,
-    max_expansions: int | None = None,
-) -> PlanResult | None:
-    """The cheapest way from a drone in a blocked cell to the nearest free cell.
-
-    Starts from the drone's actual position (``_first_cells``) and passes only through
-    blocked cells whose centres lie outside every believed zone. Where no such way exists: a
-    drone inside a zone (after a label change) takes the plain cheapest way out of the grid;
-    a drone outside every zone but walled in by them has no way out (None: it hovers).
-    """
-    grid = occupancy.grid
-    blocked = occupancy.blocked
-    sources, costs, depth = _first_cells(occupancy, position_m, centres_m)
-    if len(sources):
-        lead = escape(
-            blocked, sources, costs, cell_m=grid.cell_m, avoid=occupancy.core_blocked,
-            max_expansions=max_expansions,
-        )  # fmt: skip
-        if lead is not None:
-            return lead
-    if depth == 0.0:
-        return None  # outside every zone and walled in by them: no way out worth flying
-    own = np.array(grid.cell_of(position_m))
-    return escape(
-        blocked, own[None, :], np.zeros(1), cell_m=grid.cell_m, max_expansions=max_expansions
-    )
 
 
 _AROUND = np.array([(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)])

@@ -5,10 +5,9 @@ keeps at least the blocking radius (clearance + radius + margin, the spheres tha
 from every believed object. Consecutive waypoints are always kept as a fallback. Between two
 centres of adjacent free cells the straight step lies in the union of the two cells' boxes
 (each of whose points keeps clearance + radius), so it lies in the continuous free space; the
-first segment (from the drone's own position) and the last (to the goal point) start or end off
-a cell centre and carry no such proof, though the margin covers them in practice (the OMPL check
-validates every plan). Where shortening cuts a corner it keeps the margin as room for the
-tracking controller.
+first segment runs from the drone's position to its own cell's centre, and the last from a goal
+cell's centre to the goal point, inside the goal ball (see ``navsim.planner.plan.plan_path``).
+Where shortening cuts a corner it keeps the margin as room for the tracking controller.
 """
 
 from __future__ import annotations
@@ -16,27 +15,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from navsim.geometry import segment_clearance, segment_deepening
 
-@numba.njit(cache=True)
-def segment_clearance(a, b, centres, radii):
-    """Smallest (distance to centre - radius) over all spheres for the segment a-b (metres)."""
-    d0, d1, d2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    length2 = d0 * d0 + d1 * d1 + d2 * d2
-    best = np.inf
-    for i in range(centres.shape[0]):
-        r = radii[i]
-        if not r == r:
-            continue
-        w0, w1, w2 = centres[i, 0] - a[0], centres[i, 1] - a[1], centres[i, 2] - a[2]
-        t = 0.0
-        if length2 > 0.0:
-            t = (w0 * d0 + w1 * d1 + w2 * d2) / length2
-            t = min(1.0, max(0.0, t))
-        e0, e1, e2 = w0 - t * d0, w1 - t * d1, w2 - t * d2
-        gap = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - r
-        if gap < best:
-            best = gap
-    return best
+__all__ = ["segment_clearance", "segment_deepening", "shorten_path"]
 
 
 @numba.njit(cache=True)

@@ -1,0 +1,82 @@
+import numpy as np
+import pytest
+from conftest import make_world
+
+from navsim.scoring import OBSTACLE, TRAVERSABLE, UNSEEN, GroundTruthScorer
+from navsim.world import BG, ID, OOD
+
+H = 0.02  # sub-step, s
+GOAL = np.array([200.0, 0.0, 0.0])  # far away: never reached here
+
+
+def line(x0, x1, k):
+    """k sub-step positions along the x axis from x0 to x1 inclusive."""
+    return np.column_stack([np.linspace(x0, x1, k), np.zeros(k), np.zeros(k)])
+
+
+def scorer_for(objects):
+    return GroundTruthScorer(make_world(objects), GOAL, 2.0, H)
+
+
+def test_an_unseen_object_is_the_cause_of_its_intrusion():
+    scorer = scorer_for([((0.0, 0.0, 0.0), 1.0, OOD)])
+    scorer.score(line(20.0, 10.0, 11))  # surface 19 .. 9: inside (< 12 m) at x = 12, 11, 10
+    assert scorer.first_intrusion_cause == "unseen"
+    assert scorer.inside_substeps == 3
+    assert scorer.time_by_cause_s()["unseen"] == pytest.approx(3 * H)
+
+
+def test_a_label_that_keeps_less_than_the_true_zone_is_misclassified():
+    scorer = scorer_for([((0.0, 0.0, 0.0), 1.0, OOD), ((0.0, 30.0, 0.0), 1.0, ID)])
+    scorer.believe(np.array([0, 1]), np.array([OBSTACLE, TRAVERSABLE]), np.array([3.0, np.nan]),
+                   np.array([40.0, 0.0, 0.0]))  # fmt: skip
+    scorer.score(line(14.0, 6.0, 9))  # surface 13 .. 5 from the ood object: 7 inside
+    assert scorer.first_intrusion_cause == "misclassified"
+    assert scorer.time_by_cause_s() == pytest.approx(
+        {"unseen": 0.0, "misclassified": 7 * H, "trapped": 0.0, "tracking": 0.0}
+    )
+    assert scorer.min_zone_margin_m == pytest.approx(5.0 - 12.0)
+    assert scorer.deepest_intrusion_m == pytest.approx(7.0)
+
+
+def test_inside_a_zone_believed_around_the_drone_is_trapped_until_it_leaves():
+    scorer = scorer_for([((0.0, 0.0, 0.0), 1.0, ID)])
+    # the belief forms with the drone 2 m from the surface, inside the 3 m zone
+    scorer.believe(np.array([0]), np.array([OBSTACLE]), np.array([3.0]), np.array([3.0, 0, 0]))
+    scorer.score(line(3.0, 5.0, 11))  # leaves: surface 2 .. 4
+    assert scorer.first_intrusion_cause == "trapped"
+    trapped = scorer.time_by_cause_s()["trapped"]
+    assert trapped == pytest.approx(5 * H)  # surface 2.0, 2.2, 2.4, 2.6, 2.8
+    # back in, with the same belief: now the drone entered a zone it knew about
+    scorer.score(line(5.0, 3.0, 11))
+    causes = scorer.time_by_cause_s()
+    assert causes["trapped"] == pytest.approx(trapped)
+    assert causes["tracking"] == pytest.approx(5 * H)
+
+
+def test_a_zone_crossed_on_a_way_out_of_a_trap_counts_as_the_trap():
+    scorer = scorer_for([((0.0, 0.0, 0.0), 1.0, ID)])
+    scorer.believe(np.array([0]), np.array([OBSTACLE]), np.array([3.0]), np.array([10.0, 0, 0]))
+    scorer.score(line(5.0, 3.0, 11), escaping=True)
+    assert scorer.first_intrusion_cause == "trapped"
+    assert scorer.time_by_cause_s()["tracking"] == 0.0
+
+
+def test_a_substep_inside_two_zones_counts_for_both_causes_and_names_the_first_by_precedence():
+    scorer = scorer_for([((0.0, 0.0, 0.0), 1.0, OOD), ((4.0, 0.0, 0.0), 0.5, ID)])
+    scorer.believe(np.array([1]), np.array([OBSTACLE]), np.array([3.0]), np.array([50.0, 0, 0]))
+    scorer.score(np.array([[6.0, 0.0, 0.0]]))  # 5 m from the ood surface, 1.5 m from the id one
+    assert scorer.inside_substeps == 1
+    assert scorer.first_intrusion_cause == "unseen"  # the ood object was never observed
+    causes = scorer.time_by_cause_s()
+    assert causes["unseen"] == causes["tracking"] == pytest.approx(H)
+
+
+def test_hold_counts_the_causes_of_the_rest_position_for_every_substep():
+    scorer = scorer_for([((0.0, 0.0, 0.0), 1.0, ID), ((50.0, 0.0, 0.0), 1.0, BG)])
+    scorer.believe(np.array([0]), np.array([UNSEEN]), np.array([np.nan]), np.zeros(3))
+    scorer.score(np.array([[3.0, 0.0, 0.0]]))
+    scorer.hold(np.array([3.0, 0.0, 0.0]), 100)
+    assert scorer.inside_substeps == 101
+    assert scorer.time_by_cause_s()["unseen"] == pytest.approx(101 * H)
+    assert scorer.min_surface_m[2] == pytest.approx(46.0)
