@@ -198,6 +198,7 @@ def run_episode(
     collision_object: int | None = None
     flying, need_plan, from_inside = False, True, False
     planned_at = start
+    leaving: tuple[int, int, int] | None = None  # exit cell of a way out with no way on
     for step in range(max_steps):
         t0 = step * drone.dt_s
         position, velocity = physics.position_m, physics.velocity_mps
@@ -210,7 +211,9 @@ def run_episode(
             zone = np.where(seen, label_zone[labels], np.nan)
             if occupancy.set(changed, *belief_radii(world.radii_m[changed], zone, body_m,
                                                      grid.margin_m)):  # fmt: skip
-                need_plan = True
+                # a way out with no way on is flown to its end, where the drone plans again,
+                # unless its exit is no longer free
+                need_plan = leaving is None or bool(occupancy.blocked[leaving])
             obstacle = ~np.isnan(zone)
             newly = changed[obstacle & np.isnan(guard_m[changed])]
             guard_m[changed] = np.where(obstacle, contact_m[changed] + CONTACT_MARGIN_M, np.nan)
@@ -248,7 +251,10 @@ def run_episode(
             replans += 1
             need_plan = False
             flying = plan is not None
+            leaving = None
             if flying:
+                if not plan.reaches_goal:
+                    leaving = grid.cell_of(plan.waypoints_m[-1])
                 tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments)
                 zones_now = occupancy.blocking_radius_m - grid.margin_m
                 from_inside = segment_clearance(position, position, centres, zones_now) < 0.0

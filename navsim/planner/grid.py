@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 
@@ -70,8 +71,6 @@ class Occupancy:
         self._body_counts = np.zeros(grid.shape, dtype=np.int32)
         self._blocking_radius = np.full(len(self._centres), np.nan)
         self._body_radius = np.full(len(self._centres), np.nan)
-        self._axes = [(np.arange(n) + 0.5) * grid.cell_m for n in grid.shape]
-        self._balls: dict[tuple[int, float], tuple] = {}
 
     @property
     def blocked(self) -> np.ndarray:
@@ -168,34 +167,38 @@ class Occupancy:
     def _add(self, counts: np.ndarray, i: int, radius: float, delta: int) -> bool:
         if radius < 0:
             return False
-        key = (int(i), float(radius))
-        ball = self._balls.get(key)
-        if ball is None:
-            ball = self._balls[key] = self._ball(self._centres[i], radius)
-        box, inside = ball
-        if box is None:
-            return False
-        region = counts[box]
-        before = region[inside] > 0
-        region[inside] += delta
-        return bool(np.any(before != (region[inside] > 0)))
+        c = self._centres[i]
+        return _add_ball(counts, c[0], c[1], c[2], radius, delta, self.grid.cell_m)
 
-    def _ball(self, centre: np.ndarray, radius: float):
-        cell = self.grid.cell_m
-        slices, offsets = [], []
-        for axis, (c, n) in enumerate(zip(centre, self.grid.shape)):
-            lo = max(0, math.ceil((c - radius) / cell - 0.5))
-            hi = min(n - 1, math.floor((c + radius) / cell - 0.5))
-            if lo > hi:
-                return None, None
-            slices.append(slice(lo, hi + 1))
-            offsets.append(self._axes[axis][lo : hi + 1] - c)
-        dx, dy, dz = offsets
-        inside = (
-            dx[:, None, None] ** 2 + dy[None, :, None] ** 2 + dz[None, None, :] ** 2
-            <= radius * radius
-        )
-        return tuple(slices), inside
+
+@numba.njit(cache=True)
+def _add_ball(counts, cx, cy, cz, radius, delta, cell):
+    """Add ``delta`` to every cell whose centre lies within ``radius`` of (cx, cy, cz).
+
+    Only the sphere's bounding box is visited. Returns True when a cell changed between zero
+    and non-zero.
+    """
+    nx, ny, nz = counts.shape
+    x0 = max(0, math.ceil((cx - radius) / cell - 0.5))
+    x1 = min(nx - 1, math.floor((cx + radius) / cell - 0.5))
+    y0 = max(0, math.ceil((cy - radius) / cell - 0.5))
+    y1 = min(ny - 1, math.floor((cy + radius) / cell - 0.5))
+    z0 = max(0, math.ceil((cz - radius) / cell - 0.5))
+    z1 = min(nz - 1, math.floor((cz + radius) / cell - 0.5))
+    r2 = radius * radius
+    flipped = False
+    for ix in range(x0, x1 + 1):
+        dx = (ix + 0.5) * cell - cx
+        for iy in range(y0, y1 + 1):
+            dy = (iy + 0.5) * cell - cy
+            for iz in range(z0, z1 + 1):
+                dz = (iz + 0.5) * cell - cz
+                if dx * dx + dy * dy + dz * dz <= r2:
+                    before = counts[ix, iy, iz] > 0
+                    counts[ix, iy, iz] += delta
+                    if before != (counts[ix, iy, iz] > 0):
+                        flipped = True
+    return flipped
 
 
 def _same(a: float, b: float) -> bool:

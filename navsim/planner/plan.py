@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from navsim.geometry import segment_clearance, segment_deepening
@@ -58,10 +59,11 @@ def plan_path(
     ways out through cells whose centres keep half the margin from every believed zone
     (``Occupancy.core_blocked``) and whose first segment goes deeper into no zone. A drone
     inside believed zones (a label changed around it) may then cross those zones, and only
-    those, on its way out: they are soft. Failing that, it takes the cheapest way out of the
-    blocked region to the nearest free cell, crossing any believed zone, and plans on from
-    there; where nothing leads on it still leaves (``reaches_goal`` False) and hovers outside.
-    A drone outside every zone but walled in by them gets no plan (it hovers).
+    those, on its way out: they are soft. Where no such way leads on to the goal it still
+    leaves them for the nearest free cell (``reaches_goal`` False) and hovers there. A drone
+    walled into its zones by others crosses those too, to the nearest free cell, but only if
+    a way on to the goal starts there. A drone outside every zone but walled in by them gets
+    no plan (it hovers).
 
     Body constraint. Let B_i be the body radius of believed obstacle i
     (``Occupancy.body_radius_m``: its radius + the drone's radius + a tracking allowance) and
@@ -140,8 +142,10 @@ def _way_out(
         others = zones.copy()
         others[holding] = np.nan
         tiers.append((occupancy.core_blocked_except(holding) | body, others))
+    starts = []
     for avoid, keep in tiers:
         sources, costs = _first_cells(occupancy, position, centres, avoid, keep)
+        starts.append((sources, costs, avoid))
         if len(sources):
             result = plan_through(
                 blocked, sources, costs, goal_cells, cell_m=grid.cell_m, avoid=avoid,
@@ -151,6 +155,16 @@ def _way_out(
                 return result, True
     if not holding.size:
         return None, False  # outside every zone and walled in by them: nothing worth flying
+    # no way on: leave the zones it is in and hover outside, if that enters no other zone
+    sources, costs, avoid = starts[-1]
+    if len(sources):
+        lead = escape(
+            blocked, sources, costs, cell_m=grid.cell_m, avoid=avoid,
+            max_expansions=max_expansions,
+        )  # fmt: skip
+        if lead is not None:
+            return lead, False
+    # walled in by other zones too: cross them to the nearest free cell, if it leads on
     sources, costs = _first_cells(occupancy, position, centres, body, None)
     if not len(sources):
         return None, False
@@ -163,7 +177,7 @@ def _way_out(
         blocked, tuple(lead.path[-1]), goal_cells, cell_m=grid.cell_m,
         max_expansions=max_expansions,
     )  # fmt: skip
-    return (lead, False) if rest is None else (lead.followed_by(rest), True)
+    return (None, False) if rest is None else (lead.followed_by(rest), True)
 
 
 def _first_cells(
@@ -181,21 +195,28 @@ def _first_cells(
     ``zones_m`` (clearance + radius per object) is given, into no believed zone either.
     """
     grid = occupancy.grid
-    bodies = occupancy.body_radius_m
     own = np.array(grid.cell_of(position_m))
     neighbours = own + _AROUND
     neighbours = neighbours[np.all((neighbours >= 0) & (neighbours < grid.shape), axis=1)]
-    sources, costs = [], []
-    for cell, centre in zip(neighbours, grid.centres_of(neighbours)):
-        if avoid[tuple(cell)]:
-            continue
-        if segment_deepening(position_m, centre, centres_m, bodies) < 0.0:
-            continue
-        if zones_m is not None and segment_deepening(position_m, centre, centres_m, zones_m) < 0:
-            continue
-        sources.append(cell)
-        costs.append(float(np.linalg.norm(centre - position_m)))
-    return np.array(sources, dtype=np.int64).reshape(-1, 3), np.array(costs)
+    neighbours = neighbours[~avoid[tuple(neighbours.T)]]
+    centres = grid.centres_of(neighbours)
+    keep = _reachable(
+        np.asarray(position_m, dtype=np.float64), centres, centres_m, occupancy.body_radius_m,
+        np.full(len(centres_m), np.nan) if zones_m is None else zones_m,
+    )  # fmt: skip
+    return neighbours[keep], np.linalg.norm(centres[keep] - position_m, axis=1)
+
+
+@numba.njit(cache=True)
+def _reachable(position, targets, centres, bodies, zones):
+    """Per target, True when the segment from ``position`` goes deeper into no body or zone."""
+    keep = np.zeros(targets.shape[0], dtype=np.bool_)
+    for k in range(targets.shape[0]):
+        keep[k] = (
+            segment_deepening(position, targets[k], centres, bodies) >= 0.0
+            and segment_deepening(position, targets[k], centres, zones) >= 0.0
+        )
+    return keep
 
 
 def goal_region(grid: VoxelGrid, goal_m: np.ndarray, radius_m: float) -> np.ndarray:

@@ -14,6 +14,7 @@ a number of expansions, never by time.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -157,11 +158,15 @@ def _to_box(v: int, lo: int, hi: int) -> int:
 
 
 @numba.njit(cache=True)
-def _search(blocked, starts, start_g, goals, offsets, step_costs, max_expansions, ws_g, parent,
-            seen, closed, where, hf, hg, hn, call):  # fmt: skip
+def _search(blocked, avoid, weight, starts, start_g, goals, offsets, step_costs, max_expansions,
+            ws_g, parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
     """A* over flat cell indices from ``starts`` to the nearest of ``goals`` through free cells.
 
-    ``start_g`` are the starts' initial costs in cells (all zero for a plain search).
+    ``start_g`` are the starts' initial costs in cells (all zero for a plain search). A start
+    may be blocked: from a blocked cell the search may step into any cell outside ``avoid``,
+    at ``weight`` times the step's length, and from a free cell only into free cells, so a
+    path leaves the blocked region once and never re-enters it (a way out, then the rest).
+    With free starts this is plain A* through free cells.
     The heuristic is the octile distance to the bounding box of the goal cells: a distance to
     a fixed set, so admissible and consistent, and exact for a single goal. The workspace
     arrays are reused across calls: an entry is valid only where ``seen`` (or ``closed``)
@@ -170,6 +175,7 @@ def _search(blocked, starts, start_g, goals, offsets, step_costs, max_expansions
     """
     nx, ny, nz = blocked.shape
     flat = blocked.ravel()
+    keep_out = avoid.ravel()
     deltas = (offsets[:, 0] * ny + offsets[:, 1]) * nz + offsets[:, 2]
     x0, y0, z0 = nx, ny, nz
     x1 = y1 = z1 = -1
@@ -198,14 +204,22 @@ def _search(blocked, starts, start_g, goals, offsets, step_costs, max_expansions
             break
         expansions += 1
         interior = 0 < x < nx - 1 and 0 < y < ny - 1 and 0 < z < nz - 1
+        leaving = flat[node]
         for k in range(offsets.shape[0]):
             cx, cy, cz = x + offsets[k, 0], y + offsets[k, 1], z + offsets[k, 2]
             if not interior and (cx < 0 or cy < 0 or cz < 0 or cx >= nx or cy >= ny or cz >= nz):
                 continue
             nb = node + deltas[k]
-            if flat[nb] or closed[nb] == call:
+            if closed[nb] == call:
                 continue
-            cost = g_node + step_costs[k]
+            if leaving:
+                if keep_out[nb]:
+                    continue
+                cost = g_node + weight * step_costs[k]
+            else:
+                if flat[nb]:
+                    continue
+                cost = g_node + step_costs[k]
             fresh = seen[nb] != call
             if fresh or cost < ws_g[nb]:
                 h = _octile(cx, cy, cz, _to_box(cx, x0, x1), _to_box(cy, y0, y1),
@@ -222,16 +236,13 @@ def _search(blocked, starts, start_g, goals, offsets, step_costs, max_expansions
 
 
 @numba.njit(cache=True)
-def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansions, flood,
-            weight, ws_g, parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
+def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansions, ws_g,
+            parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
     """Dijkstra from several sources through blocked cells until a free cell is popped.
 
-    Cells marked in ``avoid`` are never entered; steps inside the blocked region cost
-    ``weight`` times their length. ``source_g`` are the sources' initial costs in cells.
-    With ``flood`` the search does not stop at the first free cell: it reaches every free
-    cell bordering the region (without expanding them), whose costs are then read from the
-    workspace. Returns (first exit or -1, its cost in cells, expansions); sources have
-    parent -1.
+    Cells marked in ``avoid`` are never entered. ``source_g`` are the sources' initial costs
+    in cells. Returns (first exit or -1, its cost in cells, expansions); sources have parent
+    -1.
     """
     nx, ny, nz = blocked.shape
     flat = blocked.ravel()
@@ -242,16 +253,11 @@ def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansio
         size = _offer(ws_g, parent, seen, where, hf, hg, hn, call, size, sources[k],
                       source_g[k], source_g[k], -1)  # fmt: skip
     expansions = 0
-    first, first_g = -1, np.inf
     while size > 0:
         node, g_node, size = _pop(hf, hg, hn, where, size)
         closed[node] = call
         if not flat[node]:
-            if not flood:
-                return node, g_node, expansions
-            if first < 0:
-                first, first_g = node, g_node
-            continue
+            return node, g_node, expansions
         if expansions >= max_expansions:
             break
         expansions += 1
@@ -264,7 +270,7 @@ def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansio
             nb = node + deltas[k]
             if closed[nb] == call or keep_out[nb]:
                 continue
-            cost = g_node + weight * step_costs[k]
+            cost = g_node + step_costs[k]
             fresh = seen[nb] != call
             if fresh or cost < ws_g[nb]:
                 ws_g[nb] = cost
@@ -275,7 +281,7 @@ def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansio
                     size += 1
                 else:
                     _sift_up(hf, hg, hn, where, where[nb], cost, cost, nb)
-    return first, first_g, expansions
+    return -1, np.inf, expansions
 
 
 @numba.njit(cache=True)
@@ -366,6 +372,13 @@ def _free_goals(blocked: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return goals[~blocked.flat[goals]]
 
 
+@functools.lru_cache(maxsize=8)
+def _no_avoid(shape: tuple[int, ...]) -> np.ndarray:
+    mask = np.zeros(shape, dtype=np.bool_)
+    mask.setflags(write=False)
+    return mask
+
+
 def _avoid_mask(avoid: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
     mask = np.zeros(shape, dtype=np.bool_) if avoid is None else _check_grid(avoid)
     if mask.shape != shape:
@@ -415,8 +428,6 @@ def escape(
         _OFFSETS,
         _STEP_COSTS,
         blocked.size if max_expansions is None else int(max_expansions),
-        False,
-        1.0,
         *ws.arrays(),
         ws.next_call(),
     )
@@ -466,8 +477,8 @@ def astar(
         s = _flat(lead.path[-1], shape, "exit")
     ws = _workspace(blocked.size)
     end, leg_cost, used = _search(
-        blocked, np.array([s]), np.zeros(1), goals, _OFFSETS, _STEP_COSTS, budget,
-        *ws.arrays(), ws.next_call(),
+        blocked, _no_avoid(shape), 1.0, np.array([s]), np.zeros(1), goals, _OFFSETS,
+        _STEP_COSTS, budget, *ws.arrays(), ws.next_call(),
     )  # fmt: skip
     if end < 0:
         return None
@@ -517,32 +528,22 @@ def plan_through(
         return None
     keep_out = _avoid_mask(avoid, shape)
     budget = blocked.size if max_expansions is None else int(max_expansions)
-    out = _workspace(blocked.size, 1)
-    call = out.next_call()
-    _, _, used = _escape(
-        blocked, keep_out, flat_sources, np.asarray(source_costs, dtype=np.float64) / cell_m,
-        _OFFSETS, _STEP_COSTS, budget, True, float(escape_weight), *out.arrays(), call,
-    )  # fmt: skip
-    reached = (out.seen == call) & ~blocked.ravel()
-    exits = np.flatnonzero(reached)
-    if exits.size == 0:
-        return None
     ws = _workspace(blocked.size)
-    end, _, more = _search(
-        blocked, exits, out.g[exits].copy(), goals, _OFFSETS, _STEP_COSTS, budget,
-        *ws.arrays(), ws.next_call(),
+    end, _, used = _search(
+        blocked, keep_out, float(escape_weight), flat_sources,
+        np.asarray(source_costs, dtype=np.float64) / cell_m, goals, _OFFSETS, _STEP_COSTS,
+        budget, *ws.arrays(), ws.next_call(),
     )  # fmt: skip
     if end < 0:
         return None
-    rest = _trace(ws.parent, end)
-    lead = _trace(out.parent, rest[0])
-    flat_path = np.concatenate([lead[:-1], rest])
+    flat_path = _trace(ws.parent, end)
     path = _cells(flat_path, shape)
     steps = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
     offset = float(np.asarray(source_costs, dtype=float)[flat_sources == flat_path[0]][0])
+    inside = blocked.ravel()[flat_path]
     return PlanResult(
         path=path,
         cost=offset + float(steps) * cell_m,
-        expansions=used + more,
-        escape_cells=len(lead) - 1,
+        expansions=used,
+        escape_cells=int(np.argmin(inside)) if not inside.all() else len(inside),
     )
