@@ -34,8 +34,10 @@ CAPTIONS = {
         "oracle (dashed) is the upper bound."
     ),
     "metrics": (
-        "Completion rate and unsafe rate against N (95% Wilson bands), and the median "
-        "completion time of completed episodes (95% bootstrap intervals)."
+        "Completion rate and unsafe rate against N (95% Wilson bands), the median "
+        "completion time of completed episodes (95% bootstrap intervals), SPL (success "
+        "weighted by path length) and SCT (success weighted by completion time: completed x "
+        "T* / max(T, T*), T* the fastest completion along the ground-truth path)."
     ),
 }
 
@@ -83,7 +85,7 @@ def summary_table_html(summary: pd.DataFrame) -> str:
     head = (
         '<tr><th class="agent">agent</th><th>N</th><th>episodes</th><th>completion</th>'
         "<th>unsafe</th><th>collision</th><th>safe mission</th><th>median time (s)</th>"
-        "<th>relative time</th><th>SPL</th></tr>"
+        "<th>relative time</th><th>SPL</th><th>SCT</th></tr>"
     )
     rows = []
     for _, row in summary.iterrows():
@@ -98,6 +100,7 @@ def summary_table_html(summary: pd.DataFrame) -> str:
             f"<td>{_interval(row, 'median_time', 'median_time_s', 1)}</td>",
             f"<td>{_number(row.get('relative_time'))}</td>",
             f"<td>{_number(row.get('spl'))}</td>",
+            f"<td>{_number(row.get('sct'))}</td>",
         ]
         rows.append(f"<tr>{''.join(cells)}</tr>")
     return f"<table>\n<thead>{head}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"

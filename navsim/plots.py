@@ -11,7 +11,8 @@ The figures are those of the paper's navigation study (DESIGN section 9):
   ways, the ideal corner (all missions completed, none unsafe) at the bottom right;
 - the safe-mission rate against N over the whole sweep, one line and 95% band per agent, the
   oracle dashed as the upper bound;
-- completion rate, unsafe rate and median completion time against N, one panel each.
+- completion rate, unsafe rate, median completion time, SPL and SCT against N, one panel each
+  (the efficiency figure).
 
 Plotted values are exactly the table's values (no jitter, no smoothing), so a test can read them
 back from the Axes. Artists carry a ``gid`` naming what they show (``"plane:AGENT"``,
@@ -112,7 +113,7 @@ _COLUMNS = (
         for name in ("completion", "unsafe", "collision", "safe_mission")
         for part in ("rate", "lo", "hi")
     )
-    + ("median_time_s", "median_time_lo", "median_time_hi")
+    + ("median_time_s", "median_time_lo", "median_time_hi", "spl", "sct")
 )
 
 
@@ -332,12 +333,15 @@ def _line_panel(
     summary: pd.DataFrame,
     shown: Sequence[str],
     styles: dict[str, AgentStyle],
-    columns: tuple[str, str, str],
+    columns: tuple[str, str | None, str | None],
     tag: str,
     *,
     bars: bool = False,
 ) -> None:
-    """One line per agent against N with its 95% interval: a band, or error bars (sparse data)."""
+    """One line per agent against N with its 95% interval: a band, or error bars (sparse data).
+
+    ``columns`` is (value, low, high); low and high None draw the line alone.
+    """
     column, lo_column, hi_column = columns
     band_alpha = min(0.14, max(0.05, 0.5 / max(len(shown), 1)))
     for agent in shown:
@@ -347,31 +351,11 @@ def _line_panel(
         style = styles[agent]
         n = rows["n_objects"].to_numpy(dtype=float)
         y = rows[column].to_numpy(dtype=float)
-        lo, hi = rows[lo_column].to_numpy(dtype=float), rows[hi_column].to_numpy(dtype=float)
         reference = style.linestyle == "--"
-        if bars:
-            container = ax.errorbar(
-                n,
-                y,
-                yerr=_errors(y, lo, hi),
-                fmt="none",
-                ecolor=style.colour,
-                elinewidth=0.9,
-                capsize=2.5,
-                alpha=0.6,
-            )
-            for collection in container.lines[2]:
-                collection.set_gid(f"{tag}-ci:{agent}")
-        else:
-            ax.fill_between(
-                n,
-                lo,
-                hi,
-                color=style.colour,
-                alpha=band_alpha * (0.5 if reference else 1.0),
-                linewidth=0,
-                gid=f"{tag}-band:{agent}",
-            )
+        if lo_column is not None and hi_column is not None:
+            lo, hi = rows[lo_column].to_numpy(dtype=float), rows[hi_column].to_numpy(dtype=float)
+            alpha = band_alpha * (0.5 if reference else 1.0)
+            _interval(ax, (n, y, lo, hi), style, tag, agent, bars=bars, band_alpha=alpha)
         ax.plot(
             n,
             y,
@@ -388,6 +372,40 @@ def _line_panel(
         ax.set_xticks(n_values)
     ax.set_xlabel("objects N")
     ax.grid(True, alpha=0.3)
+
+
+def _interval(
+    ax: Axes,
+    data: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    style: AgentStyle,
+    tag: str,
+    agent: str,
+    *,
+    bars: bool,
+    band_alpha: float,
+) -> None:
+    """A line's 95% interval: error bars (``TAG-ci:AGENT``) or a band (``TAG-band:AGENT``).
+
+    ``data`` is (N, value, low, high), one entry per point.
+    """
+    n, y, lo, hi = data
+    if bars:
+        container = ax.errorbar(
+            n,
+            y,
+            yerr=_errors(y, lo, hi),
+            fmt="none",
+            ecolor=style.colour,
+            elinewidth=0.9,
+            capsize=2.5,
+            alpha=0.6,
+        )
+        for collection in container.lines[2]:
+            collection.set_gid(f"{tag}-ci:{agent}")
+        return
+    ax.fill_between(
+        n, lo, hi, color=style.colour, alpha=band_alpha, linewidth=0, gid=f"{tag}-band:{agent}"
+    )
 
 
 def plot_safe_mission(
@@ -436,15 +454,18 @@ def plot_metrics(
     labels: dict[str, str] | None = None,
     upper_bound: str | None = UPPER_BOUND,
 ) -> Figure:
-    """Completion rate, unsafe rate and median completion time against N, one panel each.
+    """Mission and efficiency metrics against N: completion, unsafe, median time, SPL, SCT.
 
     The median time is over completed episodes only; an (agent, N) that completed nothing has
     no point (a gap in its line), so the time panel shows its bootstrap intervals as error bars.
+    SPL and SCT are means over the seeds whose ground truth admits a path (a failed mission
+    counts 0), drawn without intervals.
 
     Returns:
-        A Figure with three Axes; lines ``"completion:AGENT"``, ``"unsafe:AGENT"`` (95% Wilson
-        bands ``"...-band:AGENT"``) and ``"median_time:AGENT"`` in seconds (95% bootstrap error
-        bars ``"median_time-ci:AGENT"``).
+        A Figure with six Axes in two rows: lines ``"completion:AGENT"``, ``"unsafe:AGENT"``
+        (95% Wilson bands ``"...-band:AGENT"``), ``"median_time:AGENT"`` in seconds (95%
+        bootstrap error bars ``"median_time-ci:AGENT"``), ``"spl:AGENT"`` and ``"sct:AGENT"``;
+        the sixth Axes holds the legend.
 
     Raises:
         ValueError: for an agent the table does not hold.
@@ -452,34 +473,37 @@ def plot_metrics(
     summary = _table(summary)
     shown = _select(summary, agents)
     styles = agent_styles(_agent_order(summary), labels=labels, upper_bound=upper_bound)
-    fig = Figure(figsize=(14.0, 4.0), layout="constrained")
-    axes = fig.subplots(1, 3)
+    fig = Figure(figsize=(14.0, 7.6), layout="constrained")
+    axes = fig.subplots(2, 3).ravel()
     panels = (
-        ("completion", "completion rate", False),
-        ("unsafe", "unsafe rate", False),
-        ("median_time", "median completion time (s)", True),
-    )
-    for ax, (name, ylabel, bars) in zip(axes, panels):
-        value = "median_time_s" if name == "median_time" else f"{name}_rate"
-        _line_panel(
-            ax, summary, shown, styles, (value, f"{name}_lo", f"{name}_hi"), name, bars=bars
-        )
+        ("completion", "completion rate", ("completion_rate", "completion_lo", "completion_hi")),
+        ("unsafe", "unsafe rate", ("unsafe_rate", "unsafe_lo", "unsafe_hi")),
+        ("median_time", "median completion time (s)",
+         ("median_time_s", "median_time_lo", "median_time_hi")),
+        ("spl", "SPL (success weighted by path length)", ("spl", None, None)),
+        ("sct", "SCT (success weighted by completion time)", ("sct", None, None)),
+    )  # fmt: skip
+    for ax, (name, ylabel, columns) in zip(axes, panels):
+        bars = name == "median_time"
+        if columns[0] not in summary:  # a summary made before SPL/SCT existed
+            summary = summary.assign(**{columns[0]: math.nan})
+        _line_panel(ax, summary, shown, styles, columns, name, bars=bars)
         ax.set_ylabel(ylabel)
         if not bars:
             ax.set_ylim(-0.03, 1.03)
         elif np.isfinite(summary["median_time_s"].to_numpy(dtype=float)).any():
             ax.set_ylim(bottom=0.0)
+    legend_ax = axes[-1]
+    legend_ax.set_axis_off()
     if axes[0].lines:
-        fig.legend(
-            *axes[0].get_legend_handles_labels(),
-            title="model",
-            loc="outside right upper",
-            **_LEGEND,
+        legend_ax.legend(
+            *axes[0].get_legend_handles_labels(), title="model", loc="center", **_LEGEND
         )
     else:
         _empty_note(axes[0], "no results")
     fig.suptitle(
-        f"Mission metrics against density (95% CIs over {_seed_note(summary)})", fontsize=10
+        f"Mission and efficiency metrics against density (95% CIs over {_seed_note(summary)})",
+        fontsize=10,
     )
     return fig
 

@@ -6,7 +6,12 @@ Per (agent, N), over the seeds:
 - relative time: the median over seeds where both completed of time / baseline time at the
   same seed (paired; the baseline is the oracle by default);
 - SPL (success weighted by path length): the mean over seeds whose ground truth admits a path
-  of completed x truth path length / max(flown length, truth path length).
+  of completed x truth path length / max(flown length, truth path length);
+- SCT (success weighted by completion time, Yokoyama et al. 2021): the mean over the same
+  seeds of completed x T* / max(T, T*), T the episode's completion time and T* the fastest
+  time a double integrator could complete along the ground-truth path from rest
+  (``navsim.scoring.min_completion_time_s``). SCT is 1 only for a flight as fast as the
+  limits allow along the shortest path; it can rank agents that SPL ties (same path, slower).
 """
 
 from __future__ import annotations
@@ -89,6 +94,7 @@ def summarize(
             row["median_time_lo"], row["median_time_hi"] = median_interval(times)
             row["relative_time"], row["relative_pairs"] = _relative_time(done, base, n)
             row["spl"], row["spl_episodes"] = _spl(group)
+            row["sct"], row["sct_episodes"] = _sct(group)
             rows.append(row)
     return pd.DataFrame(rows)
 
@@ -113,6 +119,21 @@ def _spl(group: pd.DataFrame) -> tuple[float, int]:
     success = feasible["completed"].astype(bool).to_numpy()
     weights = np.where(success, truth / np.maximum(np.maximum(flown, truth), 1e-12), 0.0)
     return float(weights.mean()), len(feasible)
+
+
+def _sct(group: pd.DataFrame) -> tuple[float, int]:
+    """SCT over the seeds SPL uses; NaN where any of them lacks T* (rows stored before SCT)."""
+    if "truth_min_time_s" not in group:
+        return math.nan, 0
+    feasible = group[group["truth_path_m"].notna()]
+    if feasible.empty or feasible["truth_min_time_s"].isna().any():
+        return math.nan, 0
+    fastest = feasible["truth_min_time_s"].to_numpy(dtype=float)
+    taken = feasible["time_s"].to_numpy(dtype=float)
+    success = feasible["completed"].astype(bool).to_numpy()
+    slowest = np.maximum(taken, fastest)
+    ratio = np.divide(fastest, slowest, out=np.ones_like(fastest), where=slowest > 0)
+    return float(np.where(success, ratio, 0.0).mean()), len(feasible)
 
 
 def episode_table(episodes: pd.DataFrame, agents: list[str] | None = None) -> pd.DataFrame:
@@ -185,7 +206,7 @@ def format_summary(summary: pd.DataFrame) -> str:
 
     header = (
         f"{'agent':<16}{'N':>4}{'eps':>5}  {'completion':<17}{'unsafe':<17}{'collision':<17}"
-        f"{'safe mission':<17}{'median time s':<20}{'rel.time':>8}{'SPL':>6}"
+        f"{'safe mission':<17}{'median time s':<20}{'rel.time':>8}{'SPL':>6}{'SCT':>6}"
     )
     lines = [header, "-" * len(header)]
     for _, row in summary.iterrows():
@@ -194,5 +215,6 @@ def format_summary(summary: pd.DataFrame) -> str:
             f"{rate(row, 'completion'):<17}{rate(row, 'unsafe'):<17}{rate(row, 'collision'):<17}"
             f"{rate(row, 'safe_mission'):<17}{seconds(row):<20}"
             f"{number(row['relative_time']):>8}{number(row['spl']):>6}"
+            f"{number(row.get('sct', math.nan)):>6}"
         )
     return "\n".join(lines)

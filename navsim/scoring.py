@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 import numba
 import numpy as np
 
+from navsim.dynamics import min_time_to_cover
 from navsim.world import World
 
 OUTCOMES = ("goal", "collision", "timeout")
@@ -57,6 +58,74 @@ def polyline_length(start, points):
         total += math.sqrt(dx * dx + dy * dy + dz * dz)
         px, py, pz = points[k, 0], points[k, 1], points[k, 2]
     return total
+
+
+def path_length_to_ball(waypoints_m: np.ndarray, centre_m: np.ndarray, radius_m: float) -> float:
+    """Arc length in metres along a waypoint chain until it first comes within a ball.
+
+    Walks the chain from its first point and returns the distance travelled to the first
+    point at distance <= ``radius_m`` from ``centre_m`` (0 if the chain starts inside), found
+    exactly per segment as the smaller root of |a + t (b - a) - centre|^2 = radius^2.
+
+    Returns:
+        The arc length, or NaN if the chain never comes within the ball.
+    """
+    points = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+    centre = np.asarray(centre_m, dtype=float)
+    travelled = 0.0
+    for k in range(len(points)):
+        offset = points[k] - centre
+        if offset @ offset <= radius_m * radius_m:
+            return travelled
+        if k + 1 == len(points):
+            break
+        step = points[k + 1] - points[k]
+        length2 = float(step @ step)
+        if length2 > 0.0:
+            half_b = float(offset @ step)
+            disc = half_b * half_b - length2 * (float(offset @ offset) - radius_m * radius_m)
+            if disc >= 0.0:
+                t = (-half_b - math.sqrt(disc)) / length2
+                if 0.0 <= t <= 1.0:
+                    return travelled + t * math.sqrt(length2)
+        travelled += math.sqrt(length2)
+    return math.nan
+
+
+def min_completion_time_s(
+    waypoints_m: np.ndarray,
+    goal_m: np.ndarray,
+    goal_radius_m: float,
+    *,
+    max_accel_mps2: float,
+    max_speed_mps: float,
+) -> float:
+    """T* of SCT: the fastest completion a double integrator could fly along a chain.
+
+    A mission completes at the first instant the drone's centre is within ``goal_radius_m``
+    of the goal, moving or not. Along the chain (the ground-truth shortest path, from the
+    start to the goal point) that instant comes after the arc length s of
+    ``path_length_to_ball``. When the chain's last segment starts outside the goal ball,
+    that segment points straight at the goal, so s = L - goal_radius exactly (L the chain's
+    length); a chain that comes within the radius earlier gives a smaller s, never a larger
+    one (the rest of the chain is at least the straight line from the ball's surface to its
+    centre). From rest, under |a| <= max_accel and |v| <= max_speed, covering s takes at least
+    the bang-coast time of ``navsim.dynamics.min_time_to_cover``: full acceleration to the
+    speed limit, then cruise, no braking (nothing needs to stop at the goal):
+
+        T* = sqrt(2 s / a)                    if s <= v^2 / (2 a)
+        T* = v / a + (s - v^2 / (2 a)) / v    otherwise.
+
+    The turns of the chain are ignored (they can only slow a real flight), so T* is a lower
+    bound on the completion time of any flight along that chain.
+
+    Returns:
+        T* in seconds; NaN for a chain that never reaches the goal ball.
+    """
+    reach = path_length_to_ball(waypoints_m, goal_m, goal_radius_m)
+    if math.isnan(reach):
+        return math.nan
+    return min_time_to_cover(reach, max_accel_mps2, max_speed_mps)
 
 
 class GroundTruthScorer:

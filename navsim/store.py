@@ -48,6 +48,7 @@ def _record_columns() -> list[tuple[str, str]]:
 RECORD_COLUMNS = _record_columns()
 EXTRA_COLUMNS = [
     ("truth_path_m", "REAL"),
+    ("truth_min_time_s", "REAL"),  # T* of SCT (navsim.scoring.min_completion_time_s)
     ("status", "TEXT"),
     ("error", "TEXT"),
     ("finished_at", "TEXT"),
@@ -152,7 +153,8 @@ class ResultStore:
         self._db.execute("CREATE TABLE IF NOT EXISTS manifest (key TEXT PRIMARY KEY, value TEXT)")
         self._db.commit()
         if scenario_hash is None:
-            return
+            return  # read only: an older store is read as it is
+        _add_missing_columns(self._db)
         if "scenario_hash" not in self.manifest():
             self._set_manifest(
                 scenario_hash=scenario_hash,
@@ -218,3 +220,12 @@ class ResultStore:
 def _bool_columns() -> set[str]:
     hints = typing.get_type_hints(EpisodeResult)
     return {name for name, hint in hints.items() if hint is bool}
+
+
+def _add_missing_columns(db: sqlite3.Connection) -> None:
+    """Give a store written before a column existed that column (NULL in its old rows)."""
+    present = {row[1] for row in db.execute("PRAGMA table_info(episodes)")}
+    for name, kind in RECORD_COLUMNS + EXTRA_COLUMNS:
+        if name not in present:
+            db.execute(f"ALTER TABLE episodes ADD COLUMN {name} {kind}")
+    db.commit()

@@ -26,6 +26,7 @@ from navsim.agents import Agent
 from navsim.config import Scenario
 from navsim.episode import ground_truth_plan, run_episode
 from navsim.scenario import ScenarioFile
+from navsim.scoring import min_completion_time_s
 from navsim.store import ResultStore, check_folder
 from navsim.world import generate_world
 
@@ -66,17 +67,29 @@ def grid(spec: ScenarioFile) -> list[Cell]:
     ]
 
 
-@lru_cache(maxsize=512)
 def truth_path_length(scenario: Scenario, n_objects: int, seed: int) -> float:
-    """Length in metres of the shortened A* path on the true occupancy; NaN if there is none.
+    """Length in metres of the shortened A* path on the true occupancy; NaN if there is none."""
+    return truth_path(scenario, n_objects, seed)[0]
 
-    Cached per process: every agent at one (N, seed) shares the world.
+
+@lru_cache(maxsize=512)
+def truth_path(scenario: Scenario, n_objects: int, seed: int) -> tuple[float, float]:
+    """(length m, T* s) of the shortened A* path on the true occupancy; NaNs if there is none.
+
+    T* is the SCT reference time (``navsim.scoring.min_completion_time_s``). Cached per
+    process: every agent at one (N, seed) shares the world.
     """
     world = generate_world(scenario.world, scenario.scoring, n_objects, seed)
     plan = ground_truth_plan(scenario, world)
     if plan is None:
-        return math.nan
-    return float(np.linalg.norm(np.diff(plan.waypoints_m, axis=0), axis=1).sum())
+        return math.nan, math.nan
+    length = float(np.linalg.norm(np.diff(plan.waypoints_m, axis=0), axis=1).sum())
+    fastest = min_completion_time_s(
+        plan.waypoints_m, np.asarray(scenario.world.goal_m, dtype=float),
+        scenario.world.goal_radius_m, max_accel_mps2=scenario.drone.max_accel_mps2,
+        max_speed_mps=scenario.drone.max_speed_mps,
+    )  # fmt: skip
+    return length, fastest
 
 
 def run_cell(scenario: Scenario, scenario_hash: str, agent: Agent, cell: Cell) -> dict:
@@ -90,10 +103,11 @@ def run_cell(scenario: Scenario, scenario_hash: str, agent: Agent, cell: Cell) -
     }
     try:
         result = run_episode(scenario, agent, n_objects=cell.n_objects, seed=cell.seed)
-        truth = truth_path_length(scenario, cell.n_objects, cell.seed)
+        truth, fastest = truth_path(scenario, cell.n_objects, cell.seed)
     except Exception:  # noqa: BLE001 - the sweep records every failure and goes on
         return {**key, "status": "error", "error": traceback.format_exc()}
-    return {**result.to_dict(), **key, "truth_path_m": truth, "status": "ok", "error": None}
+    truths = {"truth_path_m": truth, "truth_min_time_s": fastest}
+    return {**result.to_dict(), **key, **truths, "status": "ok", "error": None}
 
 
 @dataclass

@@ -37,7 +37,7 @@ class Page(HTMLParser):
     def __init__(self):
         super().__init__()
         self.stack, self.images, self.external, self.rows, self.figures = [], [], [], 0, []
-        self.text = []
+        self.text, self.tables = [], []  # rows per <table>, in page order
 
     def handle_starttag(self, tag, attrs):
         attrs = dict(attrs)
@@ -47,8 +47,11 @@ class Page(HTMLParser):
             self.images.append(attrs.get("src", ""))
         if tag == "figure":
             self.figures.append(attrs.get("id"))
+        if tag == "table":
+            self.tables.append(0)
         if tag == "tr":
             self.rows += 1
+            self.tables[-1] += 1
         for key in ("src", "href"):
             if key in attrs and not attrs[key].startswith("data:"):
                 self.external.append(attrs[key])
@@ -103,7 +106,8 @@ def test_the_report_holds_the_scenario_and_the_summary(report):
     assert "report test <two agents> & two N" in text  # escaped in the page, intact as text
     assert "time_limit_s = 40.0" in text and "[agents]" in text
     summary = read_sweep(out).summary
-    assert page.rows == len(summary) + 1  # header row + one per (agent, N)
+    assert page.tables[0] == len(summary) + 1  # header row + one per (agent, N)
+    assert "SCT" in text and "SPL" in text
     assert "binary-t025" in text and "4 finished, 0 failed" not in text
     assert "8 finished, 0 failed" in text
 

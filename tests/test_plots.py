@@ -163,22 +163,24 @@ def test_safe_mission_lines_bands_and_the_dashed_oracle(sweep):
     assert set(AGENTS) <= texts
 
 
-def test_metric_panels_show_completion_unsafe_and_median_time(sweep):
+def test_metric_panels_show_completion_unsafe_median_time_spl_and_sct(sweep):
     _, summary = sweep
     fig = plot_metrics(summary)
-    assert len(fig.axes) == 3
+    assert len(fig.axes) == 6  # five panels and the legend's
+    panels = ("completion", "unsafe", "median_time", "spl", "sct")
+    columns = ("completion_rate", "unsafe_rate", "median_time_s", "spl", "sct")
     for agent in AGENTS:
         expected = rows(summary, agent)
-        for gid, column in (
-            (f"completion:{agent}", "completion_rate"),
-            (f"unsafe:{agent}", "unsafe_rate"),
-            (f"median_time:{agent}", "median_time_s"),
-        ):
-            line = by_gid(fig, gid)
+        for k, (panel, column) in enumerate(zip(panels, columns)):
+            line = by_gid(fig, f"{panel}:{agent}")
+            assert line.axes is fig.axes[k]
             np.testing.assert_array_equal(line.get_xdata(), expected["n_objects"])
             np.testing.assert_allclose(line.get_ydata(), expected[column], equal_nan=True)
-        assert by_gid(fig, f"median_time:{agent}").axes is fig.axes[2]
     assert by_gid(fig, "completion:oracle").get_linestyle() == "--"
+    assert gids(fig, "spl-") == gids(fig, "sct-") == set()  # means, drawn without intervals
+    assert np.isfinite(summary["sct"]).all() and summary["sct"].between(0, 1).all()
+    legend = fig.axes[5].get_legend()
+    assert {t.get_text() for t in legend.get_texts()} == set(AGENTS)
 
 
 def test_a_subset_of_agents_keeps_its_colours(sweep):

@@ -92,6 +92,7 @@ def episode(agent, n, seed, *, completed=True, unsafe=False, collided=False, tim
         "completed": completed, "unsafe": unsafe, "collided": collided,
         "intruded": unsafe and not collided, "safe_mission": completed and not unsafe,
         "time_s": time_s, "path_length_m": flown, "truth_path_m": truth,
+        "truth_min_time_s": 19.3 if truth == truth else math.nan,
         "planner_s": 0.01, "wall_s": 0.05, "finished_at": "2024-01-01T00:00:00+00:00",
         "status": status, "error": None,
     }  # fmt: skip
@@ -146,6 +147,30 @@ def test_summarize_rates_times_relative_time_and_spl(episodes):
     text = format_summary(summary)
     assert len(text.splitlines()) == 2 + len(summary)
     assert "0.75 [" in text
+
+
+def test_summarize_sct_by_hand(episodes):
+    summary = summarize(episodes, agents=["oracle", "m0"], baseline="oracle")
+    oracle, m0 = summary.iloc[0], summary.iloc[2]
+    # completed x T* / max(T, T*) over seeds with a truth path, failures counting 0
+    assert oracle["sct"] == pytest.approx((19.3 / 20 + 19.3 / 22 + 19.3 / 24 + 0.0) / 4)
+    assert m0["sct"] == pytest.approx((19.3 / 30 + 19.3 / 33 + 0.0) / 3)
+    assert (oracle["sct_episodes"], m0["sct_episodes"]) == (4, 3)
+    # a flight faster than T* (a shortcut the truth's margins forbid) counts 1, not more
+    fast = episodes.copy()
+    fast.loc[fast["agent"] == "oracle", "time_s"] = 15.0
+    assert summarize(fast, agents=["oracle"]).iloc[0]["sct"] == pytest.approx(3 / 4)
+    # a store written before SCT: no column, no SCT
+    old = summarize(episodes.drop(columns="truth_min_time_s"))
+    assert old["sct"].isna().all() and (old["sct_episodes"] == 0).all()
+    # ... or one resumed since: SCT only over the same seeds as SPL, or not at all
+    resumed = episodes.copy()
+    resumed.loc[(resumed["agent"] == "oracle") & (resumed["seed"] == 0), "truth_min_time_s"] = (
+        math.nan
+    )
+    mixed = summarize(resumed, agents=["oracle", "m0"]).set_index(["agent", "n_objects"])
+    assert math.isnan(mixed.loc[("oracle", 15), "sct"]) and mixed.loc[("m0", 15), "sct"] > 0
+    assert "SCT" in format_summary(summary).splitlines()[0]
 
 
 def test_summarize_without_baseline_or_with_only_errors(episodes):

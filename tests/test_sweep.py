@@ -468,3 +468,40 @@ def test_the_default_scenario_is_the_paper(tmp_path):
     assert code == 0, stderr
     assert manifest(out)["scenario_name"] == "paper"
     assert count_rows(out) == (1, 1)
+
+
+def test_every_row_stores_the_sct_reference_time(reference):
+    from navsim.dynamics import min_time_to_cover
+    from navsim.sweep import truth_path
+
+    rows = stored(reference)
+    scenario = load_scenario(SMALL).scenario
+    beaten = 0
+    for _, row in rows.iterrows():
+        length, fastest = truth_path(scenario, int(row["n_objects"]), int(row["seed"]))
+        assert row["truth_path_m"] == pytest.approx(length)
+        assert row["truth_min_time_s"] == pytest.approx(fastest)
+        if not row["completed"]:
+            continue
+        # no flight is faster than the bang-coast time of the length it flew (up to MuJoCo's
+        # semi-implicit Euler, a few centimetres ahead of the exact double integrator) ...
+        assert row["time_s"] >= min_time_to_cover(row["path_length_m"], 2.5, 4.0) - 0.05
+        # ... so one that beats T* took a shortcut the truth's zones and margins forbid: it
+        # flew less than the truth chain's reach, itself at most its length minus the radius
+        if row["time_s"] < row["truth_min_time_s"]:
+            assert row["path_length_m"] < row["truth_path_m"] - 2.0
+            beaten += 1
+    assert beaten < len(rows) / 4  # rare, and SCT caps it at 1
+
+
+def test_a_store_written_before_a_column_existed_gets_it(reference, copy_of):
+    folder = copy_of(reference)
+    with closing(sqlite3.connect(folder / DB_NAME)) as db:
+        db.execute("ALTER TABLE episodes DROP COLUMN truth_min_time_s")
+        db.commit()
+    spec = with_overrides(load_scenario(SMALL), seeds=4)
+    outcome = run_sweep(spec, folder, jobs=1, progress=False)
+    assert outcome.ran == 3 * 2 and outcome.errors == 0  # only seed 3 was missing
+    rows = stored(folder)
+    old, new = rows[rows["seed"] < 3], rows[rows["seed"] == 3]
+    assert old["truth_min_time_s"].isna().all() and new["truth_min_time_s"].notna().all()
