@@ -6,8 +6,12 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from navsim.argtypes import int_list, non_negative_int, positive_int
+
+if TYPE_CHECKING:
+    from navsim.plots import SweepData
 
 EXIT_USAGE = 2
 
@@ -232,6 +236,7 @@ def _write_report(out: str, *, figures: bool = True) -> int:
     written = ["episodes.csv", "summary.csv", "timings.csv"]
     if not data.summary.empty:
         print(format_summary(data.summary))
+    written.append(_write_comparisons(out, data))
     if figures and not data.summary.empty:
         write_sweep_figures(out)
         write_html_report(out)
@@ -242,6 +247,26 @@ def _write_report(out: str, *, figures: bool = True) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def _write_comparisons(out: str, data: SweepData) -> str:
+    """Write OUT/comparison.csv and print its safe-mission tables; returns the file's name.
+
+    The comparisons are every agent against the baseline and the ``compare_to`` agents, and the
+    ``compare_pairs``, for every metric (``navsim.compare.sweep_data_comparisons``).
+    """
+    from navsim.compare import (
+        format_sweep_comparisons,
+        sweep_data_comparisons,
+        write_comparison_csv,
+    )
+
+    table = sweep_data_comparisons(data)
+    write_comparison_csv(out, table)
+    if not table.empty:
+        print()
+        print(format_sweep_comparisons(table))
+    return "comparison.csv"
 
 
 def format_result(record: dict) -> str:
@@ -288,6 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
     from navsim.figures_cli import add_parsers as add_figure_parsers
 
     add_figure_parsers(subparsers)
+    from navsim.compare_cli import add_parser as add_compare_parser
+
+    add_compare_parser(subparsers)
     return parser
 
 

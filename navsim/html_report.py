@@ -1,8 +1,10 @@
 """OUT/report.html: a sweep as one self-contained page, to share as a single file.
 
 The page holds the scenario (its name, description and full text), the store's manifest (command,
-times, package versions), the summary table with its 95% intervals, every sweep figure inlined
-as a base64 PNG (no file, font or script is fetched), and the episodes that failed, if any.
+times, package versions), the summary table with its 95% intervals, the paired comparisons of
+every agent against the baseline and the ``compare_to`` agents (``navsim.compare``), every sweep
+figure inlined as a base64 PNG (no file, font or script is fetched), and the episodes that
+failed, if any.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 import pandas as pd
 from matplotlib.figure import Figure
 
+from navsim.compare import FAMILY_ALPHA, families, format_p, sweep_data_comparisons
 from navsim.plots import PLANE_RANGE, PNG_DPI, UPPER_BOUND, read_sweep, sweep_figures
 
 REPORT_NAME = "report.html"
@@ -106,6 +109,68 @@ def summary_table_html(summary: pd.DataFrame) -> str:
     return f"<table>\n<thead>{head}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"
 
 
+def comparisons_html(table: pd.DataFrame) -> str:
+    """The paired comparisons (``navsim.compare.sweep_comparisons``), one table per family."""
+    if table.empty:
+        return "<p>No reference agent (baseline or compare_to) to compare against.</p>"
+    blocks = []
+    for family, part in families(table):
+        metric = part["metric"].iloc[0]
+        time = metric == "time"
+        if time:
+            what = (
+                "median over the seeds both completed of B's completion time / A's, 95% "
+                "percentile-bootstrap interval; p: exact sign test"
+            )
+            head = ["B/A [95% CI]", "A median s", "B median s", "A slower", "B slower"]
+        else:
+            what = (
+                "B - A over the seeds both flew, 95% interval by Newcombe's hybrid score method "
+                "for paired proportions; p: exact McNemar test"
+            )
+            head = ["A", "B", "B - A [95% CI]", "A only", "B only"]
+        cells = "".join(f"<th>{html.escape(h)}</th>" for h in head)
+        header = (
+            f'<tr><th class="agent">agent A</th><th class="agent">agent B</th><th>N</th>'
+            f"<th>pairs</th>{cells}"
+            "<th>p</th><th>p (Holm)</th></tr>"
+        )
+        rows = []
+        for _, row in part.iterrows():
+            if time:
+                values = [
+                    f"{_number(row['ratio'])} <small>[{_number(row['ratio_lo'])}, "
+                    f"{_number(row['ratio_hi'])}]</small>",
+                    _number(row["a_median_s"], 1),
+                    _number(row["b_median_s"], 1),
+                ]
+            else:
+                values = [
+                    _number(row["a_rate"]),
+                    _number(row["b_rate"]),
+                    f"{row['diff']:+.2f} <small>[{row['diff_lo']:+.2f}, "
+                    f"{row['diff_hi']:+.2f}]</small>",
+                ]
+            values += [str(int(row["discordant_ab"])), str(int(row["discordant_ba"]))]
+            strong = row["p_holm"] < FAMILY_ALPHA
+            holm_text = format_p(row["p_holm"])
+            values += [format_p(row["p_value"]), f"<b>{holm_text}</b>" if strong else holm_text]
+            rows.append(
+                f'<tr><td class="agent">{html.escape(str(row["agent_a"]))}</td>'
+                f'<td class="agent">{html.escape(str(row["agent_b"]))}</td>'
+                f"<td>{int(row['n_objects'])}</td><td>{int(row['n_pairs'])}</td>"
+                + "".join(f"<td>{v}</td>" for v in values)
+                + "</tr>"
+            )
+        title = f"{metric}: {family}"
+        blocks.append(
+            f"<h3>{html.escape(title)}</h3>\n<p><small>{html.escape(what)}; Holm over the "
+            f"{len(part)} rows of this table (bold: below {FAMILY_ALPHA}).</small></p>\n"
+            f"<table>\n<thead>{header}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"
+        )
+    return "\n".join(blocks)
+
+
 def _manifest_html(manifest: dict[str, str], episodes: pd.DataFrame) -> str:
     items = []
     for key in (
@@ -176,6 +241,9 @@ def build_html_report(
         objects_range=objects_range,
         upper_bound=UPPER_BOUND,
     )
+    comparisons = sweep_data_comparisons(data)
+    if agents is not None and not comparisons.empty:
+        comparisons = comparisons[comparisons["agent_b"].isin(agents)]
     lo, hi = objects_range
     blocks = []
     for key, fig in figures.items():
@@ -196,6 +264,8 @@ def build_html_report(
         _manifest_html(manifest, data.episodes),
         "<h2>Summary (95% intervals over seeds)</h2>",
         summary_table_html(summary),
+        "<h2>Paired comparisons (every agent at a seed flies the same world)</h2>",
+        comparisons_html(comparisons),
         "<h2>Figures</h2>",
         *blocks,
         _errors_html(data.episodes),

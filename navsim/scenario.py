@@ -9,6 +9,9 @@ changes, plus the study itself:
     objects = [15, 30, 60]      # N values
     seeds = 40                  # seeds 0 .. seeds-1
     baseline = "oracle"         # agent for the paired relative-time figure
+    compare_to = "mine"         # optional: also compare every agent against these (a name or
+                                # a list); the baseline is always a reference
+    compare_pairs = [["a", "b"]]  # optional: and these pairs, b against a
     [agents]                    # agent name -> perception model (shipped name or path)
     oracle = "oracle"
     mine = "models/mine.toml"   # relative to this file
@@ -51,7 +54,7 @@ SECTIONS: dict[str, type] = {
     "scoring": ScoringConfig,
 }
 TOP_LEVEL = {"name", "description", "sweep", "agents", *SECTIONS}
-SWEEP_KEYS = {"objects", "seeds", "baseline"}
+SWEEP_KEYS = {"objects", "seeds", "baseline", "compare_to", "compare_pairs"}
 
 
 class ScenarioError(ValueError):
@@ -71,6 +74,9 @@ class ScenarioFile:
         objects: the N values of the sweep.
         seeds: number of seeds (0 .. seeds-1).
         baseline: the agent that relative times are measured against, or None.
+        compare_to: agents that every agent is compared against besides the baseline
+            (``navsim.compare``), in file order.
+        compare_pairs: (A, B) pairs compared as well, B against A.
     """
 
     path: Path
@@ -81,6 +87,8 @@ class ScenarioFile:
     objects: tuple[int, ...]
     seeds: int
     baseline: str | None
+    compare_to: tuple[str, ...] = ()
+    compare_pairs: tuple[tuple[str, str], ...] = ()
 
     @property
     def content_hash(self) -> str:
@@ -168,6 +176,7 @@ def load_scenario(path: str | Path) -> ScenarioFile:
         fail(
             "sweep.baseline", f"expected one of the agents ({', '.join(agents)}), got {baseline!r}"
         )
+    compare_to, pairs = _references(sweep, agents, fail)
     return ScenarioFile(
         path=path,
         text=text,
@@ -177,7 +186,39 @@ def load_scenario(path: str | Path) -> ScenarioFile:
         objects=tuple(int(n) for n in objects),
         seeds=int(seeds),
         baseline=baseline,
+        compare_to=compare_to,
+        compare_pairs=pairs,
     )
+
+
+def _references(
+    sweep: dict, agents: dict, fail
+) -> tuple[tuple[str, ...], tuple[tuple[str, str], ...]]:
+    """The ``[sweep] compare_to`` agents and ``compare_pairs``, checked against the agents."""
+    compare_to = sweep.get("compare_to", [])
+    if isinstance(compare_to, str):
+        compare_to = [compare_to]
+    if not isinstance(compare_to, list) or not all(isinstance(a, str) for a in compare_to):
+        fail("sweep.compare_to", f"expected an agent name or a list of them, got {compare_to!r}")
+    unknown = [a for a in compare_to if a not in agents]
+    if unknown or len(set(compare_to)) != len(compare_to):
+        fail(
+            "sweep.compare_to",
+            f"expected distinct agents of the file ({', '.join(agents)}), got {compare_to!r}",
+        )
+    pairs = sweep.get("compare_pairs", [])
+    shape = "a list of [A, B] pairs of two different agents of the file"
+    if not isinstance(pairs, list):
+        fail("sweep.compare_pairs", f"expected {shape}, got {pairs!r}")
+    for pair in pairs:
+        if (
+            not isinstance(pair, list)
+            or len(pair) != 2
+            or not all(isinstance(a, str) and a in agents for a in pair)
+            or pair[0] == pair[1]
+        ):
+            fail("sweep.compare_pairs", f"expected {shape} ({', '.join(agents)}), got {pair!r}")
+    return tuple(compare_to), tuple((a, b) for a, b in pairs)
 
 
 def with_overrides(

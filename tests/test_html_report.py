@@ -8,6 +8,7 @@ import matplotlib
 import pytest
 from PIL import Image
 
+from navsim.compare import families, sweep_data_comparisons
 from navsim.html_report import REPORT_NAME, write_html_report
 from navsim.plots import FIGURE_NAMES, read_sweep
 from navsim.scenario import load_scenario
@@ -115,3 +116,18 @@ def test_the_report_holds_the_scenario_and_the_summary(report):
 def test_the_report_of_a_folder_without_a_store_fails(tmp_path):
     with pytest.raises(FileNotFoundError):
         write_html_report(tmp_path)
+
+
+def test_the_report_holds_the_paired_comparisons_against_the_baseline(report):
+    out, _, page = report
+    text = "".join(page.text)
+    table = sweep_data_comparisons(read_sweep(out))
+    assert set(table["family"]) == {"against oracle"}  # baseline: the oracle, by default
+    tables = families(table)
+    assert [len(part) + 1 for _, part in tables] == page.tables[1:]  # header + one per N
+    assert {part["metric"].iloc[0] for _, part in tables} >= {"safe_mission", "unsafe"}
+    for _, part in tables:
+        assert f"{part['metric'].iloc[0]}: against oracle" in text
+    rates = table[table["metric"] == "safe_mission"]
+    for _, row in rates.iterrows():
+        assert f"{row['diff']:+.2f} [{row['diff_lo']:+.2f}, {row['diff_hi']:+.2f}]" in text

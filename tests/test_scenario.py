@@ -37,6 +37,9 @@ MALFORMED = {
     "bad_not_toml": (None, "not valid TOML"),
     "bad_empty_agents": ("agents", "expected a table"),
     "bad_baseline": ("sweep.baseline", "'nobody'"),
+    "bad_compare_to": ("sweep.compare_to", "'nobody'"),
+    "bad_compare_to_type": ("sweep.compare_to", "an agent name or a list of them, got 3"),
+    "bad_compare_pairs": ("sweep.compare_pairs", "got ['oracle', 'oracle']"),
     "bad_bool": ("perception.remember_out_of_range", "expected true or false, got 1"),
     "bad_section_not_table": ("drone", "expected a table"),
     "bad_radius_range": ("world.radius_range_m", "0 < lo <= hi"),
@@ -96,6 +99,18 @@ def test_every_shipped_scenario_loads(path):
     spec = load_scenario(path)
     assert spec.agents and spec.objects and spec.seeds >= 1
     assert spec.baseline is None or spec.baseline in spec.agents
+    assert set(spec.compare_to) <= set(spec.agents)
+
+
+def test_compare_to_takes_a_name_or_a_list(tmp_path):
+    agents = '[agents]\noracle = "oracle"\nb = "binary-t075"\nm = "yolov8-aot-m0"\n'
+    (tmp_path / "one.toml").write_text('[sweep]\ncompare_to = "b"\n' + agents)
+    (tmp_path / "two.toml").write_text('[sweep]\ncompare_to = ["m", "b"]\n' + agents)
+    assert load_scenario(tmp_path / "one.toml").compare_to == ("b",)
+    assert load_scenario(tmp_path / "two.toml").compare_to == ("m", "b")
+    assert load_scenario(SMALL).compare_to == ()
+    (tmp_path / "pairs.toml").write_text('[sweep]\ncompare_pairs = [["m", "b"]]\n' + agents)
+    assert load_scenario(tmp_path / "pairs.toml").compare_pairs == (("m", "b"),)
 
 
 def test_paper_scenario_is_the_papers_setup_with_every_parameter_written_out():
