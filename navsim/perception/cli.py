@@ -122,6 +122,31 @@ def add_parser(subparsers) -> None:
     build.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     build.set_defaults(handler=_from_detections)
 
+    collapsing = actions.add_parser(
+        "collapse",
+        help="the two-class detector a three-way model would be without the bg/unknown split",
+        description=(
+            "Write the two-class (object / none) model of the same detector: object = id + ood, "
+            "none = bg, summed per true class (counts likewise), with one class-agnostic "
+            "clearance for every object and provenance kind 'derived' naming the source model "
+            "and the rule."
+        ),
+    )
+    collapsing.add_argument("model", metavar="MODEL", help="a three-way model: name or path")
+    collapsing.add_argument("--out", required=True, metavar="FILE.toml", help="the model file")
+    collapsing.add_argument("--name", help="model name (default: the stem of --out)")
+    collapsing.add_argument("--description", help="one line describing the model")
+    collapsing.add_argument(
+        "--object-clearance",
+        type=_object_clearance,
+        default="two-class",
+        metavar="CHOICE|M",
+        help="clearance of an object: two-class (the paper's class-agnostic 12 m, default), "
+        "source-ood / source-id (the source model's clearance for that label), or metres",
+    )
+    collapsing.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    collapsing.set_defaults(handler=_collapse)
+
 
 def _print_help(parser: argparse.ArgumentParser) -> int:
     parser.print_help()
@@ -146,6 +171,22 @@ def _recall(text: str) -> float:
     value = _number(text)
     if not 0 < value <= 1:
         raise argparse.ArgumentTypeError(f"expected a recall in (0, 1], got {text!r}")
+    return value
+
+
+def _object_clearance(text: str) -> str | float:
+    from navsim.perception.collapse import OBJECT_CLEARANCES
+
+    if text in OBJECT_CLEARANCES:
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(
+            f"expected one of {', '.join(OBJECT_CLEARANCES)} or metres >= 0, got {text!r}"
+        )
     return value
 
 
@@ -277,19 +318,7 @@ def _from_detections(args: argparse.Namespace) -> int:
     out = Path(args.out)
     name = args.name or out.stem
     prefix = "navsim perception from-detections"
-    if out.suffix != ".toml":
-        raise UsageError(f"{prefix}: --out: {args.out!r}, expected a path ending in .toml")
-    if not NAME_PATTERN.fullmatch(name):
-        raise UsageError(f"{prefix}: --name: {name!r}, expected letters, digits, '.', '_' or '-'")
-    if name != out.stem:
-        raise UsageError(
-            f"{prefix}: --name: {name!r} differs from the stem of --out ({out.stem!r}), "
-            "expected them equal"
-        )
-    if out.exists() and not args.force:
-        raise UsageError(f"{prefix}: --out: {args.out} exists, expected a new file (or --force)")
-    if not out.parent.is_dir():
-        raise UsageError(f"{prefix}: --out: folder {out.parent} does not exist")
+    _checked_out(args.out, name, args.force, prefix)
     if args.prior is not None and args.sample != "dirichlet":
         raise UsageError(f"{prefix}: --prior: only meaningful with --sample dirichlet")
     if args.novelty_recall is not None:
@@ -340,5 +369,68 @@ def _from_detections(args: argparse.Namespace) -> int:
     print(
         f"wrote {out}: {len(labels)}-label model {name!r} from {result.rows_used} detections "
         f"(id {counts[0]}, ood {counts[1]}, bg {counts[2]}){recall}"
+    )
+    return 0
+
+
+def _checked_out(text: str, name: str, force: bool, prefix: str) -> None:
+    """Refuse an --out / --name pair that would not make a loadable, new model file."""
+    out = Path(text)
+    if out.suffix != ".toml":
+        raise UsageError(f"{prefix}: --out: {text!r}, expected a path ending in .toml")
+    if not NAME_PATTERN.fullmatch(name):
+        raise UsageError(f"{prefix}: --name: {name!r}, expected letters, digits, '.', '_' or '-'")
+    if name != out.stem:
+        raise UsageError(
+            f"{prefix}: --name: {name!r} differs from the stem of --out ({out.stem!r}), "
+            "expected them equal"
+        )
+    if out.exists() and not force:
+        raise UsageError(f"{prefix}: --out: {text} exists, expected a new file (or --force)")
+    if not out.parent.is_dir():
+        raise UsageError(f"{prefix}: --out: folder {out.parent} does not exist")
+
+
+def _collapse(args: argparse.Namespace) -> int:
+    import hashlib
+
+    from navsim.perception.collapse import collapse, provenance_table
+
+    out = Path(args.out)
+    name = args.name or out.stem
+    prefix = "navsim perception collapse"
+    _checked_out(args.out, name, args.force, prefix)
+    source = _read(args.model)
+    digest = None if source.path is None else hashlib.sha256(source.path.read_bytes()).hexdigest()
+    try:
+        model = collapse(
+            source.model,
+            name=name,
+            object_clearance=args.object_clearance,
+            description=args.description,
+            source_sha256=digest,
+        )
+    except ValueError as exc:
+        raise UsageError(f"{prefix}: {args.model}: {exc}") from None
+    header = [
+        f"Derived by `navsim perception collapse {source.model.name}`: the two-class detector",
+        f"{source.model.name} would be without its background/unknown split (object = id + ood,",
+        "none = bg). Regenerate it with that command rather than editing it; source_sha256 is",
+        "the hash of the source file.",
+    ]
+    header += [f"Source: {note}." for note in source.notes]
+    text = format_model_file(
+        model,
+        provenance=provenance_table(source.model, args.object_clearance, digest),
+        header=header,
+    )
+    try:
+        write_model_file(out, text)
+    except ModelFileError as exc:
+        raise UsageError(str(exc)) from None
+    rows = ", ".join(f"{c} {p:.3f}" for c, p in zip(TRUE_CLASSES, model.matrix[:, 0], strict=True))
+    clearance = model.clearance_m[0]
+    print(
+        f"wrote {out}: {name!r}, P(object | true class): {rows}; object clearance {clearance:g} m"
     )
     return 0

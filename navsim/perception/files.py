@@ -8,7 +8,8 @@ One model per file. The format (every key at the top level or in the named table
     sample = "fixed"                    # optional: "fixed" (default) or "dirichlet" (needs counts)
     prior = 1.0                         # optional, dirichlet only: concentration added per count
 
-    [provenance]                        # kind = published | assumption | detections | definition
+    [provenance]                        # kind = published | assumption | detections |
+                                        #        definition | derived
     kind = "published"
     citation = "..."; table = "tab:conffull"; cell = "..."
 
@@ -87,6 +88,7 @@ PROVENANCE_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "assumption": (("reasoning",), ("note",)),
     "detections": (("source", "rows_used", "rule"), ("sha256", "bootstrap", "note")),
     "definition": (("text",), ("note",)),
+    "derived": (("source_model", "rule"), ("source_sha256", "source_provenance", "note")),
 }
 """Per provenance kind: (required keys, optional keys) besides ``kind``."""
 
@@ -148,6 +150,10 @@ def format_provenance(provenance: Mapping) -> str:
             f"detections: {provenance['source']} ({provenance['rows_used']} rows), "
             f"rule: {squash(provenance['rule'])}"
         )
+    elif kind == "derived":
+        text = f"derived from {provenance['source_model']}: {squash(provenance['rule'])}"
+        if "source_provenance" in provenance:
+            text += f"; source: {squash(provenance['source_provenance'])}"
     else:
         text = f"{kind}: {squash(provenance.get('text', ''))}"
     if "note" in provenance:

@@ -15,6 +15,10 @@ SHIPPED = ["binary-t025", "binary-t075", "frcnn-aot-m0", "frcnn-aot-m1", "oracle
     "yolov8-aot-m0",
     "yolov8-aot-m1",
 ]
+COLLAPSED = [f"{name}-collapsed" for name in ("yolov8-aot-m0", "yolov8-aot-m1")] + [
+    f"{name}-collapsed" for name in ("frcnn-aot-m0", "frcnn-aot-m1")
+]  # the same-detector two-class baselines (navsim perception collapse)
+SHIPPED = sorted(SHIPPED + COLLAPSED)
 
 # tab:conffull of the paper (AOT-C -> RF, fitted rule), typed here a second time, independently of
 # the shipped files: (detector, head) -> rows id, ood, bg over predicted id, ood, bg, then the
