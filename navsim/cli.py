@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -145,6 +146,7 @@ def _add_sweep(subparsers) -> None:
     sweep.add_argument(
         "--no-figures", action="store_true", help="tables only: no figures, no report.html"
     )
+    _add_until_arguments(sweep)
     sweep.set_defaults(handler=_sweep)
 
     report = subparsers.add_parser(
@@ -178,6 +180,9 @@ def _sweep(args: argparse.Namespace) -> int:
         )
     except ScenarioError as exc:
         raise UsageError(f"navsim sweep: {exc}") from None
+    until = _until_runner(args)  # None without --until-halfwidth
+    if until is not None:
+        spec = with_overrides(spec, seeds=min(args.seed_block, args.max_seeds))  # first block
     out = args.out or f"results/{spec.scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
         check_folder(out, spec.content_hash)
@@ -190,7 +195,7 @@ def _sweep(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     try:
-        outcome = run_sweep(
+        outcome = (run_sweep if until is None else until)(
             spec, out, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
             progress=not args.no_progress, command=" ".join(["navsim", *args.argv]),
         )  # fmt: skip
@@ -214,6 +219,97 @@ def _sweep(args: argparse.Namespace) -> int:
         )
         return 1
     return status
+
+
+def _add_until_arguments(sweep: argparse.ArgumentParser) -> None:
+    """--until-halfwidth and its options (``navsim.adaptive``; imported only when used)."""
+    sweep.add_argument(
+        "--until-halfwidth",
+        type=_halfwidth,
+        metavar="W",
+        help="run seeds in blocks until every (agent, N) cell's 95%% Wilson interval of "
+        "--halfwidth-metric has a half-width of at most W (instead of --seeds)",
+    )
+    sweep.add_argument(
+        "--max-seeds",
+        type=positive_int,
+        metavar="M",
+        help="with --until-halfwidth: stop at M seeds (default: 400)",
+    )
+    sweep.add_argument(
+        "--seed-block",
+        type=positive_int,
+        metavar="B",
+        help="with --until-halfwidth: seeds per block (default: 10)",
+    )
+    sweep.add_argument(
+        "--halfwidth-metric",
+        metavar="RATE",
+        help="with --until-halfwidth: safe_mission (default), completed, unsafe or collided",
+    )
+
+
+def _halfwidth(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"expected a half-width in (0, 1), got {text!r}")
+    return value
+
+
+def _until_runner(args: argparse.Namespace):
+    """A ``run_sweep`` stand-in that runs ``--until-halfwidth``; None without that flag.
+
+    Fills in the defaults of --max-seeds, --seed-block and --halfwidth-metric on ``args``.
+    """
+    from functools import partial
+
+    from navsim.adaptive import (
+        DEFAULT_BLOCK,
+        DEFAULT_MAX_SEEDS,
+        DEFAULT_METRIC,
+        HALFWIDTH_METRICS,
+        sweep_until_halfwidth,
+    )
+
+    given = [f for f in ("max_seeds", "seed_block", "halfwidth_metric") if getattr(args, f)]
+    if args.until_halfwidth is None:
+        if given:
+            flag = "--" + given[0].replace("_", "-")
+            raise UsageError(f"navsim sweep: {flag}: only meaningful with --until-halfwidth W")
+        return None
+    if args.seeds is not None:
+        raise UsageError(
+            "navsim sweep: --seeds: not with --until-halfwidth (it chooses the seed count; "
+            "bound it with --max-seeds)"
+        )
+    args.max_seeds = args.max_seeds or DEFAULT_MAX_SEEDS
+    args.seed_block = args.seed_block or DEFAULT_BLOCK
+    args.halfwidth_metric = args.halfwidth_metric or DEFAULT_METRIC
+    if args.halfwidth_metric not in HALFWIDTH_METRICS:
+        raise UsageError(
+            f"navsim sweep: --halfwidth-metric: {args.halfwidth_metric!r}, expected one of "
+            f"{', '.join(HALFWIDTH_METRICS)}"
+        )
+    target, metric = args.until_halfwidth, args.halfwidth_metric
+
+    def progress(seeds: int, table) -> None:
+        widest = table.loc[table["halfwidth"].idxmax()]
+        verdict = "done" if widest["halfwidth"] <= target else (
+            "stopping at --max-seeds" if seeds >= args.max_seeds else "next block"
+        )  # fmt: skip
+        print(
+            f"{seeds} seeds: widest {metric} half-width {widest['halfwidth']:.3f} "
+            f"({widest['agent']}, N={widest['n_objects']}), target {target:g}: {verdict}",
+            file=sys.stderr,
+        )
+
+    return partial(
+        sweep_until_halfwidth, halfwidth=target, metric=metric, block=args.seed_block,
+        max_seeds=args.max_seeds, on_block=progress,
+    )  # fmt: skip
 
 
 def _report(args: argparse.Namespace) -> int:
