@@ -36,6 +36,7 @@ from navsim.scoring import (
     TRAVERSABLE,
     EpisodeResult,
     GroundTruthScorer,
+    min_completion_time_s,
     polyline_length,
 )
 from navsim.scoring import UNSEEN as BELIEF_UNSEEN
@@ -92,18 +93,33 @@ def ground_truth_plan(scenario: Scenario, world: World) -> Plan | None:
     )
 
 
-def truth_path_length(scenario: Scenario, world: World) -> float | None:
-    """Length in metres of the shortened ground-truth plan; None where the truth has no path."""
+def truth_reference(scenario: Scenario, world: World) -> tuple[float | None, float | None]:
+    """(length m, T* s) of the shortened ground-truth plan; (None, None) where it has no path.
+
+    T* is the reference time of SCT: the fastest a double integrator could complete the
+    mission along that path (``navsim.scoring.min_completion_time_s``).
+    """
     plan = ground_truth_plan(scenario, world)
     if plan is None:
-        return None
-    return float(np.linalg.norm(np.diff(plan.waypoints_m, axis=0), axis=1).sum())
+        return None, None
+    length = float(np.linalg.norm(np.diff(plan.waypoints_m, axis=0), axis=1).sum())
+    fastest = min_completion_time_s(
+        plan.waypoints_m, np.asarray(scenario.world.goal_m, dtype=float),
+        scenario.world.goal_radius_m, max_accel_mps2=scenario.drone.max_accel_mps2,
+        max_speed_mps=scenario.drone.max_speed_mps,
+    )  # fmt: skip
+    return length, fastest
 
 
 @functools.lru_cache(maxsize=512)
-def _generated_truth_length(scenario: Scenario, n_objects: int, seed: int) -> float | None:
-    """``truth_path_length`` of a generated world, cached: every agent at a seed shares it."""
-    return truth_path_length(scenario, scenario_world(scenario, n_objects, seed))
+def generated_truth_reference(
+    scenario: Scenario, n_objects: int, seed: int
+) -> tuple[float | None, float | None]:
+    """``truth_reference`` of the generated world of (scenario, N, seed).
+
+    Cached per process: every agent at a seed shares it.
+    """
+    return truth_reference(scenario, scenario_world(scenario, n_objects, seed))
 
 
 def _body_m(scenario: Scenario) -> float:
@@ -151,12 +167,11 @@ def run_episode(
         The episode record; identical for identical inputs.
     """
     wall_start = time.perf_counter()
-    truth_m = None
     if world is None:
         world = scenario_world(scenario, n_objects, seed)
-        truth_m = _generated_truth_length(scenario, n_objects, seed)
+        truth_m, truth_s = generated_truth_reference(scenario, n_objects, seed)
     else:
-        truth_m = truth_path_length(scenario, world)
+        truth_m, truth_s = truth_reference(scenario, world)
     drone, planner_cfg = scenario.drone, scenario.planner
     start = np.asarray(scenario.world.start_m, dtype=float)
     goal = np.asarray(scenario.world.goal_m, dtype=float)
@@ -358,6 +373,7 @@ def run_episode(
         collision_cause=collision_cause,
         truth_feasible=truth_m is not None,
         truth_path_m=truth_m,
+        truth_min_time_s=truth_s,
         planner_s=planner_s,
         wall_s=time.perf_counter() - wall_start,
     )

@@ -8,6 +8,7 @@ import matplotlib
 import pytest
 from PIL import Image
 
+from navsim.compare import families, sweep_data_comparisons
 from navsim.html_report import REPORT_NAME, write_html_report
 from navsim.plots import FIGURE_NAMES, read_sweep
 from navsim.scenario import load_scenario
@@ -37,7 +38,7 @@ class Page(HTMLParser):
     def __init__(self):
         super().__init__()
         self.stack, self.images, self.external, self.rows, self.figures = [], [], [], 0, []
-        self.text = []
+        self.text, self.tables = [], []  # rows per <table>, in page order
 
     def handle_starttag(self, tag, attrs):
         attrs = dict(attrs)
@@ -47,8 +48,11 @@ class Page(HTMLParser):
             self.images.append(attrs.get("src", ""))
         if tag == "figure":
             self.figures.append(attrs.get("id"))
+        if tag == "table":
+            self.tables.append(0)
         if tag == "tr":
             self.rows += 1
+            self.tables[-1] += 1
         for key in ("src", "href"):
             if key in attrs and not attrs[key].startswith("data:"):
                 self.external.append(attrs[key])
@@ -103,7 +107,8 @@ def test_the_report_holds_the_scenario_and_the_summary(report):
     assert "report test <two agents> & two N" in text  # escaped in the page, intact as text
     assert "time_limit_s = 40.0" in text and "[agents]" in text
     summary = read_sweep(out).summary
-    assert page.rows == len(summary) + 1  # header row + one per (agent, N)
+    assert page.tables[0] == len(summary) + 1  # header row + one per (agent, N)
+    assert "SCT" in text and "SPL" in text
     assert "binary-t025" in text and "4 finished, 0 failed" not in text
     assert "8 finished, 0 failed" in text
 
@@ -111,3 +116,18 @@ def test_the_report_holds_the_scenario_and_the_summary(report):
 def test_the_report_of_a_folder_without_a_store_fails(tmp_path):
     with pytest.raises(FileNotFoundError):
         write_html_report(tmp_path)
+
+
+def test_the_report_holds_the_paired_comparisons_against_the_baseline(report):
+    out, _, page = report
+    text = "".join(page.text)
+    table = sweep_data_comparisons(read_sweep(out))
+    assert set(table["family"]) == {"against oracle"}  # baseline: the oracle, by default
+    tables = families(table)
+    assert [len(part) + 1 for _, part in tables] == page.tables[1:]  # header + one per N
+    assert {part["metric"].iloc[0] for _, part in tables} >= {"safe_mission", "unsafe"}
+    for _, part in tables:
+        assert f"{part['metric'].iloc[0]}: against oracle" in text
+    rates = table[table["metric"] == "safe_mission"]
+    for _, row in rates.iterrows():
+        assert f"{row['diff']:+.2f} [{row['diff_lo']:+.2f}, {row['diff_hi']:+.2f}]" in text

@@ -12,6 +12,7 @@ import time
 from contextlib import closing, redirect_stderr, redirect_stdout
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -468,3 +469,32 @@ def test_the_default_scenario_is_the_paper(tmp_path):
     assert code == 0, stderr
     assert manifest(out)["scenario_name"] == "paper"
     assert count_rows(out) == (1, 1)
+
+
+def test_every_row_stores_the_sct_reference_time(reference):
+    from navsim.dynamics import min_time_to_cover
+    from navsim.episode import generated_truth_reference
+
+    rows = stored(reference)
+    scenario = load_scenario(SMALL).scenario
+    beaten = 0
+    for _, row in rows.iterrows():
+        length, fastest = generated_truth_reference(
+            scenario, int(row["n_objects"]), int(row["seed"])
+        )
+        if length is None:
+            assert np.isnan(row["truth_path_m"]) and np.isnan(row["truth_min_time_s"])
+            continue
+        assert row["truth_path_m"] == pytest.approx(length)
+        assert row["truth_min_time_s"] == pytest.approx(fastest)
+        if not row["completed"]:
+            continue
+        # no flight is faster than the bang-coast time of the length it flew (up to MuJoCo's
+        # semi-implicit Euler, a few centimetres ahead of the exact double integrator) ...
+        assert row["time_s"] >= min_time_to_cover(row["path_length_m"], 2.5, 4.0) - 0.05
+        # ... so one that beats T* took a shortcut the truth's zones and margins forbid: it
+        # flew less than the truth chain's reach, itself at most its length minus the radius
+        if row["time_s"] < row["truth_min_time_s"]:
+            assert row["path_length_m"] < row["truth_path_m"] - 2.0
+            beaten += 1
+    assert beaten < len(rows) / 4  # rare, and SCT caps it at 1
