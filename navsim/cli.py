@@ -68,6 +68,7 @@ def _run(args: argparse.Namespace) -> int:
     from navsim.agents import resolve_agent
     from navsim.config import Scenario
     from navsim.episode import Trace, run_episode
+    from navsim.perception.model import range_coverage_problem
 
     scenario, scenario_agents = Scenario(), {}
     if args.scenario:
@@ -82,6 +83,9 @@ def _run(args: argparse.Namespace) -> int:
         agent = scenario_agents.get(args.agent) or resolve_agent(args.agent)
     except ValueError as exc:
         raise UsageError(f"navsim run: --agent: {exc}") from None
+    problem = range_coverage_problem(agent.model, scenario.perception.range_m)
+    if problem is not None:
+        raise UsageError(f"navsim run: --agent: {problem}")
     checker, world = None, None
     if args.check_plans:
         from navsim.planner.check import EpisodePlanChecker, OmplMissingError

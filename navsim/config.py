@@ -82,14 +82,40 @@ class DroneConfig:
         _ = self.substeps
 
 
+HASH_OMIT_AT_DEFAULT = "hash_omit_at_default"
+"""Field metadata key: a field added after results were first stored, whose default reproduces
+the behaviour from before it existed. At that default the scenario's content hash leaves it
+out, so stores of the same simulation stay valid (``navsim.scenario.ScenarioFile``)."""
+
+
+def _opt_in(default: object) -> object:
+    """A field whose default is the earlier behaviour (see ``HASH_OMIT_AT_DEFAULT``)."""
+    return field(default=default, metadata={HASH_OMIT_AT_DEFAULT: True})
+
+
+MIN_HEADING_SPEED_MPS = 0.001
+"""Lowest heading threshold: slower velocities are braking residue with no direction, and a
+drone at rest (the episode fast-forwards it) must not turn its sensor."""
+
+
 @dataclass(frozen=True)
 class PerceptionConfig:
-    """Sensor range and viewpoint persistence."""
+    """Sensor range, viewpoint persistence, and the opt-in sensing beyond the paper.
+
+    The paper's sensor (every default here) sees every object within range, in every direction,
+    behind anything, and redraws each label independently of the last. ``fov_deg``,
+    ``occlusion`` and ``redraw_keep_probability`` relax that (``navsim.perception.sampler``);
+    detection probabilities and range-binned matrices belong to the perception model file.
+    """
 
     range_m: float = 30.0  # paper, measured centre to centre (default)
     redraw_distance_m: float = 5.0  # paper
     redraw_angle_deg: float = 25.0  # paper
     remember_out_of_range: bool = True  # default: a label outlives the object leaving range
+    fov_deg: float = _opt_in(360.0)  # paper: omnidirectional; full cone angle about the heading
+    occlusion: bool = _opt_in(False)  # paper: none; true: id/ood spheres block the line of sight
+    redraw_keep_probability: float = _opt_in(0.0)  # paper: 0, every redraw is independent
+    heading_min_speed_mps: float = _opt_in(0.1)  # default: below it the heading is held
 
     def __post_init__(self) -> None:
         if not self.range_m > 0:
@@ -101,6 +127,24 @@ class PerceptionConfig:
         if not 0 < self.redraw_angle_deg <= 180:
             raise ValueError(
                 f"perception.redraw_angle_deg must be in (0, 180], got {self.redraw_angle_deg}"
+            )
+        if not 0 < self.fov_deg <= 360:
+            raise ValueError(
+                f"perception.fov_deg must be a full cone angle in (0, 360] degrees, "
+                f"got {self.fov_deg}"
+            )
+        if not 0 <= self.redraw_keep_probability <= 1:
+            raise ValueError(
+                "perception.redraw_keep_probability must be a probability in [0, 1], "
+                f"got {self.redraw_keep_probability}"
+            )
+        if not (
+            math.isfinite(self.heading_min_speed_mps)
+            and self.heading_min_speed_mps >= MIN_HEADING_SPEED_MPS
+        ):
+            raise ValueError(
+                f"perception.heading_min_speed_mps must be a finite speed >= "
+                f"{MIN_HEADING_SPEED_MPS} m/s, got {self.heading_min_speed_mps}"
             )
 
 

@@ -169,12 +169,19 @@ def _plot_episode(args: argparse.Namespace) -> int:
 
 
 def _resolve(command: str, name: str) -> Agent:
+    """The agent of ``--agent``, checked against the default scenario these commands fly."""
     from navsim.agents import resolve_agent
+    from navsim.config import Scenario
+    from navsim.perception.model import range_coverage_problem
 
     try:
-        return resolve_agent(name)
+        agent = resolve_agent(name)
     except ValueError as exc:
         raise UsageError(f"navsim {command}: --agent: {str(exc).splitlines()[0]}") from None
+    problem = range_coverage_problem(agent.model, Scenario().perception.range_m)
+    if problem is not None:
+        raise UsageError(f"navsim {command}: --agent: {problem}")
+    return agent
 
 
 def _render(args: argparse.Namespace) -> int:

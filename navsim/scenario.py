@@ -29,6 +29,7 @@ from pathlib import Path
 
 from navsim.agents import Agent
 from navsim.config import (
+    HASH_OMIT_AT_DEFAULT,
     DroneConfig,
     PerceptionConfig,
     PlannerConfig,
@@ -37,6 +38,7 @@ from navsim.config import (
     WorldConfig,
 )
 from navsim.perception.library import is_path, resolve_model
+from navsim.perception.model import range_coverage_problem
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 """The shipped scenarios (the repository's ``scenarios/``)."""
@@ -163,6 +165,9 @@ def load_scenario(path: str | Path) -> ScenarioFile:
         except ValueError as exc:
             first = str(exc).splitlines()[0]
             fail(f"agents.{agent_name}", first)
+        problem = range_coverage_problem(agents[agent_name].model, scenario.perception.range_m)
+        if problem is not None:
+            fail(f"agents.{agent_name}", problem)
     baseline = sweep.get("baseline", "oracle" if "oracle" in agents else None)
     if baseline is not None and baseline not in agents:
         fail(
@@ -299,16 +304,27 @@ def _field_of(message: str, section: str | None = None) -> str:
 
 
 def _plain(obj: object) -> object:
+    """Nested plain data of a config; opt-in fields at their default are left out.
+
+    Such a field (``HASH_OMIT_AT_DEFAULT``) at its default simulates exactly what the code did
+    before the field existed, so leaving it out keeps the content hash, and the stores keyed
+    by it, of every scenario that does not use it.
+    """
     if is_dataclass(obj):
-        return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj)}
+        return {
+            f.name: _plain(getattr(obj, f.name))
+            for f in fields(obj)
+            if not (f.metadata.get(HASH_OMIT_AT_DEFAULT) and getattr(obj, f.name) == f.default)
+        }
     if isinstance(obj, tuple | list):
         return [_plain(v) for v in obj]
     return obj
 
 
 def _model_identity(agent: Agent) -> dict:
+    """What of a model decides its episodes; the opt-in sensing tables only where present."""
     model = agent.model
-    return {
+    identity = {
         "labels": list(model.labels),
         "matrix": model.matrix.tolist(),
         "counts": None if model.counts is None else model.counts.tolist(),
@@ -316,3 +332,10 @@ def _model_identity(agent: Agent) -> dict:
         "sample": getattr(model, "sample", "fixed"),
         "prior": getattr(model, "prior", None),
     }
+    if model.detection is not None:
+        identity["detection"] = model.detection.tolist()
+        identity["detection_bins_m"] = model.detection_bins_m
+    if model.range_matrices is not None:
+        identity["range_matrices"] = model.range_matrices.tolist()
+        identity["range_bins_m"] = model.range_bins_m
+    return identity
