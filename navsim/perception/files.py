@@ -52,6 +52,7 @@ from navsim.perception.model import (
     THREE_WAY_LABELS,
     TWO_CLASS_LABELS,
     PerceptionModel,
+    bin_edges_problem,
 )
 
 RENORMALIZE_TOLERANCE = 0.005
@@ -80,6 +81,9 @@ TOP_LEVEL_KEYS: tuple[str, ...] = (
     "counts",
     "interval95",
     "clearance_m",
+    "detection",
+    "rows_by_range",
+    "counts_by_range",
 )
 
 PROVENANCE_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -113,6 +117,8 @@ class ModelFile:
         written_sums: (3,) row sums as written in [rows], or the row totals of [counts].
         intervals: (3, L, 2) 95% intervals per entry, or None.
         notes: one-line remarks worth telling once (e.g. that rows were renormalized).
+        detection_intervals: (3, K, 2) 95% intervals of the detection probabilities, or None.
+        range_intervals: (K, 3, L, 2) 95% intervals of the range-binned rows, or None.
     """
 
     model: PerceptionModel
@@ -122,6 +128,8 @@ class ModelFile:
     written_sums: np.ndarray
     intervals: np.ndarray | None = None
     notes: tuple[str, ...] = field(default=())
+    detection_intervals: np.ndarray | None = None
+    range_intervals: np.ndarray | None = None
 
 
 def label_kind(labels: Sequence[str]) -> str | None:
@@ -230,12 +238,28 @@ class _Validator:
         rows = self._matrix_table(data, "rows", n_labels, labels, counts=False)
         counts = self._matrix_table(data, "counts", n_labels, labels, counts=True)
         intervals = self._intervals(data, n_labels, labels)
+        detection, detection_bins, detection_intervals = self._detection(data)
+        row_edges, row_values, range_intervals = self._binned_table(
+            data, "rows_by_range", n_labels, labels, counts=False
+        )
+        count_edges, count_values, _ = self._binned_table(
+            data, "counts_by_range", n_labels, labels, counts=True
+        )
+        range_matrices, range_bins, range_note = self._range_matrices(
+            (row_edges, row_values), (count_edges, count_values), labels
+        )
         clearance = self._clearance(data, labels)
         if "rows" not in data and "counts" not in data:
             self.fail("rows", "missing, expected probabilities in [rows] or raw counts in [counts]")
         if sample == "dirichlet" and "counts" not in data:
             self.fail(
                 "sample", "'dirichlet' without counts, expected raw counts in a [counts] table"
+            )
+        if sample == "dirichlet" and ("rows_by_range" in data or "counts_by_range" in data):
+            self.fail(
+                "sample",
+                "'dirichlet' with range-binned rows, expected sample = \"fixed\" (binned rows "
+                "are not sampled)",
             )
 
         matrix, written_sums, notes = None, None, []
@@ -256,6 +280,8 @@ class _Validator:
             if note:
                 notes.append(note)
 
+        if range_note:
+            notes.append(range_note)
         if self.errors:
             raise ModelFileError(self.errors)
         kind = label_kind(labels)
@@ -269,6 +295,11 @@ class _Validator:
             counts=counts,
             sample=sample,
             prior=prior,
+            detection=detection,
+            detection_bins_m=detection_bins,
+            range_matrices=range_matrices,
+            range_bins_m=range_bins,
+            range_counts=count_values,
         )
         return ModelFile(
             model=model,
@@ -278,6 +309,8 @@ class _Validator:
             written_sums=written_sums,
             intervals=intervals,
             notes=tuple(notes),
+            detection_intervals=detection_intervals,
+            range_intervals=range_intervals,
         )
 
     def _string(self, data: Mapping, key: str, *, required: bool, prefix: str = "") -> str | None:
@@ -419,33 +452,50 @@ class _Validator:
                 )
                 ok = False
                 continue
-            row = table[true_class]
-            if not isinstance(row, list):
-                self.fail(field_name, f"{row!r}, expected a list of {what}")
+            row = self._row(field_name, table[true_class], n_labels, labels, counts=counts)
+            if row is None:
                 ok = False
-                continue
-            if n_labels is not None and len(row) != n_labels:
-                self.fail(
-                    field_name,
-                    f"{len(row)} entries, expected {n_labels} (one per label: {', '.join(labels)})",
-                )
-                ok = False
-                continue
-            for j, value in enumerate(row):
-                column = labels[j] if labels else str(j)
-                entry = f"{field_name}[{column}]"
-                if not _is_number(value):
-                    self.fail(entry, f"{value!r}, expected a number")
-                    ok = False
-                elif not math.isfinite(value) or value < 0:
-                    self.fail(entry, f"{value!r}, expected a finite number >= 0")
-                    ok = False
-                elif counts and value != int(value):
-                    self.fail(entry, f"{value!r}, expected a whole number (a count of detections)")
-                    ok = False
-                elif n_labels is not None:
-                    matrix[i, j] = float(value)
+            else:
+                matrix[i] = row
         return matrix if ok and n_labels is not None else None
+
+    def _row(
+        self,
+        field_name: str,
+        row: object,
+        n_labels: int | None,
+        labels: tuple[str, ...] | None,
+        *,
+        counts: bool,
+    ) -> np.ndarray | None:
+        """One row of probabilities or counts, or None (a problem, or the labels unknown)."""
+        what = "raw counts (whole numbers >= 0)" if counts else "probabilities"
+        if not isinstance(row, list):
+            self.fail(field_name, f"{row!r}, expected a list of {what}")
+            return None
+        if n_labels is not None and len(row) != n_labels:
+            self.fail(
+                field_name,
+                f"{len(row)} entries, expected {n_labels} (one per label: {', '.join(labels)})",
+            )
+            return None
+        out = np.full(len(row), np.nan)
+        ok = True
+        for j, value in enumerate(row):
+            column = labels[j] if labels else str(j)
+            entry = f"{field_name}[{column}]"
+            if not _is_number(value):
+                self.fail(entry, f"{value!r}, expected a number")
+                ok = False
+            elif not math.isfinite(value) or value < 0:
+                self.fail(entry, f"{value!r}, expected a finite number >= 0")
+                ok = False
+            elif counts and value != int(value):
+                self.fail(entry, f"{value!r}, expected a whole number (a count of detections)")
+                ok = False
+            else:
+                out[j] = float(value)
+        return out if ok and n_labels is not None else None
 
     def _normalized_rows(self, rows: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, str]:
         sums = rows.sum(axis=1)
@@ -510,18 +560,297 @@ class _Validator:
                 continue
             for j, pair in enumerate(row):
                 column = labels[j] if labels else str(j)
-                valid = (
-                    isinstance(pair, list)
-                    and len(pair) == 2
-                    and all(_is_number(x) and math.isfinite(x) for x in pair)
-                    and 0 <= pair[0] <= pair[1] <= 1
-                )
-                if not valid:
+                if not _is_interval(pair):
                     self.fail(f"{field_name}[{column}]", f"{pair!r}, {expected}")
                     ok = False
                 elif n_labels is not None:
                     out[i, j] = pair
         return out if ok and n_labels is not None else None
+
+    def _edges(self, table: Mapping, key: str, *, required: bool) -> tuple[float, ...] | None:
+        """The ``range_bins_m`` of table ``key``, or None (absent, or a problem reported)."""
+        field_name = f"{key}.range_bins_m"
+        example = "expected range-bin edges in metres from 0 up, e.g. [0, 10, 20, 30]"
+        if "range_bins_m" not in table:
+            if required:
+                self.fail(field_name, f"missing, {example}")
+            return None
+        edges = table["range_bins_m"]
+        if not isinstance(edges, list) or not all(_is_number(e) for e in edges):
+            self.fail(field_name, f"{edges!r}, {example}")
+            return None
+        problem = bin_edges_problem(edges)
+        if problem is not None:
+            self.fail(field_name, f"{edges!r}: {problem}")
+            return None
+        return tuple(float(e) for e in edges)
+
+    def _unknown_keys(self, table: Mapping, key: str, allowed: tuple[str, ...]) -> None:
+        for name in table:
+            if name not in allowed:
+                self.fail(f"{key}.{name}", f"unknown key, expected one of {', '.join(allowed)}")
+
+    def _detection(
+        self, data: Mapping
+    ) -> tuple[np.ndarray | None, tuple[float, ...] | None, np.ndarray | None]:
+        """[detection]: (3, K) P(detected), the bin edges (None: K = 1), (3, K, 2) intervals."""
+        if "detection" not in data:
+            return None, None, None
+        table = data["detection"]
+        if not isinstance(table, dict):
+            self.fail(
+                "detection",
+                f"{table!r}, expected a table with, per true class, the probability of being "
+                "detected (one per range bin with range_bins_m)",
+            )
+            return None, None, None
+        self._unknown_keys(table, "detection", ("range_bins_m", *TRUE_CLASSES, "interval95"))
+        binned = "range_bins_m" in table
+        edges = self._edges(table, "detection", required=False)
+        n_bins = (len(edges) - 1 if edges is not None else None) if binned else 1
+        ok = n_bins is not None
+        out = np.full((len(TRUE_CLASSES), n_bins or 0), np.nan)
+        one = "a probability in [0, 1]"
+        per_class = "one probability in [0, 1] per range bin" if binned else one
+        for i, true_class in enumerate(TRUE_CLASSES):
+            field_name = f"detection.{true_class}"
+            if true_class not in table:
+                self.fail(field_name, f"missing, expected {per_class}")
+                ok = False
+                continue
+            value = table[true_class]
+            if not binned:
+                if isinstance(value, list):
+                    self.fail(
+                        field_name,
+                        f"{value!r} without detection.range_bins_m, expected {one} "
+                        "(or range_bins_m and one probability per bin)",
+                    )
+                    ok = False
+                elif not _is_probability(value):
+                    self.fail(field_name, f"{value!r}, expected {one}")
+                    ok = False
+                elif ok:
+                    out[i, 0] = float(value)
+                continue
+            if not isinstance(value, list):
+                self.fail(field_name, f"{value!r}, expected a list of probabilities, one per bin")
+                ok = False
+                continue
+            if n_bins is not None and len(value) != n_bins:
+                self.fail(
+                    field_name,
+                    f"{len(value)} entries, expected {n_bins} (one per range bin of range_bins_m)",
+                )
+                ok = False
+                continue
+            for k, p in enumerate(value):
+                if not _is_probability(p):
+                    self.fail(f"{field_name}[{k}]", f"{p!r}, expected {one}")
+                    ok = False
+                elif ok:
+                    out[i, k] = float(p)
+        intervals = None
+        if "interval95" in table:
+            intervals = self._detection_intervals(table["interval95"], binned, n_bins)
+        return (out if ok else None), edges, intervals
+
+    def _detection_intervals(
+        self, table: object, binned: bool, n_bins: int | None
+    ) -> np.ndarray | None:
+        key = "detection.interval95"
+        expected = "expected [low, high] with 0 <= low <= high <= 1"
+        shape = "one [low, high] per range bin" if binned else "one [low, high]"
+        if not isinstance(table, dict):
+            self.fail(key, f"expected a table with, per true class, {shape}")
+            return None
+        self._unknown_keys(table, key, TRUE_CLASSES)
+        out = np.full((len(TRUE_CLASSES), n_bins or 0, 2), np.nan)
+        ok = n_bins is not None
+        for i, true_class in enumerate(TRUE_CLASSES):
+            field_name = f"{key}.{true_class}"
+            value = table.get(true_class)
+            pairs = value if binned else [value]
+            if value is None or not isinstance(pairs, list):
+                self.fail(field_name, f"{value!r}, expected {shape}")
+                ok = False
+                continue
+            if n_bins is not None and len(pairs) != n_bins:
+                self.fail(field_name, f"{len(pairs)} pairs, expected {shape} ({n_bins})")
+                ok = False
+                continue
+            for k, pair in enumerate(pairs):
+                if not _is_interval(pair):
+                    where = f"{field_name}[{k}]" if binned else field_name
+                    self.fail(where, f"{pair!r}, {expected}")
+                    ok = False
+                elif ok:
+                    out[i, k] = pair
+        return out if ok else None
+
+    def _binned_table(
+        self,
+        data: Mapping,
+        key: str,
+        n_labels: int | None,
+        labels: tuple[str, ...] | None,
+        *,
+        counts: bool,
+    ) -> tuple[tuple[float, ...] | None, np.ndarray | None, np.ndarray | None]:
+        """[rows_by_range] / [counts_by_range]: edges, (K, 3, L) values, (K, 3, L, 2) intervals.
+
+        Per true class, one row per range bin (bin 0 the nearest), each as in [rows]/[counts].
+        """
+        if key not in data:
+            return None, None, None
+        table = data[key]
+        what = "raw counts" if counts else "probabilities"
+        if not isinstance(table, dict):
+            self.fail(
+                key,
+                f"{table!r}, expected a table with range_bins_m and, per true class, one row "
+                f"of {what} per range bin",
+            )
+            return None, None, None
+        allowed = ("range_bins_m", *TRUE_CLASSES) + (() if counts else ("interval95",))
+        self._unknown_keys(table, key, allowed)
+        edges = self._edges(table, key, required=True)
+        n_bins = None if edges is None else len(edges) - 1
+        ok = n_bins is not None and n_labels is not None
+        out = np.full((n_bins or 0, len(TRUE_CLASSES), n_labels or 0), np.nan)
+        for i, true_class in enumerate(TRUE_CLASSES):
+            field_name = f"{key}.{true_class}"
+            rows = table.get(true_class)
+            if not isinstance(rows, list) or not all(isinstance(row, list) for row in rows):
+                self.fail(
+                    field_name,
+                    f"{'missing' if rows is None else repr(rows)}, expected a list of rows of "
+                    f"{what}, one row per range bin",
+                )
+                ok = False
+                continue
+            if n_bins is not None and len(rows) != n_bins:
+                self.fail(
+                    field_name,
+                    f"{len(rows)} rows, expected {n_bins} (one per range bin of range_bins_m)",
+                )
+                ok = False
+                continue
+            for k, row in enumerate(rows):
+                values = self._row(f"{field_name}[{k}]", row, n_labels, labels, counts=counts)
+                if values is None:
+                    ok = False
+                elif ok:
+                    out[k, i] = values
+        intervals = None
+        if not counts and "interval95" in table:
+            intervals = self._binned_intervals(table["interval95"], key, n_bins, n_labels, labels)
+        return edges, (out if ok else None), intervals
+
+    def _binned_intervals(
+        self,
+        table: object,
+        key: str,
+        n_bins: int | None,
+        n_labels: int | None,
+        labels: tuple[str, ...] | None,
+    ) -> np.ndarray | None:
+        key = f"{key}.interval95"
+        expected = "expected [low, high] with 0 <= low <= high <= 1"
+        if not isinstance(table, dict):
+            self.fail(key, "expected a table with, per true class, one list of pairs per bin")
+            return None
+        self._unknown_keys(table, key, TRUE_CLASSES)
+        out = np.full((n_bins or 0, len(TRUE_CLASSES), n_labels or 0, 2), np.nan)
+        ok = n_bins is not None and n_labels is not None
+        for i, true_class in enumerate(TRUE_CLASSES):
+            field_name = f"{key}.{true_class}"
+            rows = table.get(true_class)
+            if (
+                not isinstance(rows, list)
+                or (n_bins is not None and len(rows) != n_bins)
+                or not all(
+                    isinstance(row, list) and (n_labels is None or len(row) == n_labels)
+                    for row in rows
+                )
+            ):
+                self.fail(
+                    field_name,
+                    f"expected {n_bins or 'K'} lists (one per range bin) of "
+                    f"{n_labels or 'L'} [low, high] pairs",
+                )
+                ok = False
+                continue
+            for k, row in enumerate(rows):
+                for j, pair in enumerate(row):
+                    column = labels[j] if labels else str(j)
+                    if not _is_interval(pair):
+                        self.fail(f"{field_name}[{k}][{column}]", f"{pair!r}, {expected}")
+                        ok = False
+                    elif ok:
+                        out[k, i, j] = pair
+        return out if ok else None
+
+    def _range_matrices(
+        self,
+        rows: tuple[tuple[float, ...] | None, np.ndarray | None],
+        counts: tuple[tuple[float, ...] | None, np.ndarray | None],
+        labels: tuple[str, ...] | None,
+    ) -> tuple[np.ndarray | None, tuple[float, ...] | None, str]:
+        """The (K, 3, L) matrices of [counts_by_range] or [rows_by_range], their edges, a note."""
+        (row_edges, row_values), (count_edges, count_values) = rows, counts
+        if count_values is not None:
+            totals = count_values.sum(axis=2)
+            bad = False
+            for k, i in zip(*np.nonzero(totals <= 0), strict=True):
+                self.fail(
+                    f"counts_by_range.{TRUE_CLASSES[i]}[{k}]",
+                    "row total is 0, expected at least one detection per true class and bin",
+                )
+                bad = True
+            if bad:
+                return None, count_edges, ""
+            matrices = count_values / totals[:, :, None]
+            if row_values is not None and row_edges is not None:
+                if row_edges != count_edges:
+                    self.fail(
+                        "rows_by_range.range_bins_m",
+                        f"{list(row_edges)} differs from counts_by_range.range_bins_m "
+                        f"{list(count_edges)}, expected the same edges",
+                    )
+                    return None, count_edges, ""
+                for k, i, j in zip(
+                    *np.nonzero(
+                        np.abs(row_values - matrices) > RENORMALIZE_TOLERANCE + EXACT_SUM_TOLERANCE
+                    ),
+                    strict=True,
+                ):
+                    self.fail(
+                        f"rows_by_range.{TRUE_CLASSES[i]}[{k}][{labels[j]}]",
+                        f"{row_values[k, i, j]:.6g} disagrees with counts_by_range "
+                        f"({matrices[k, i, j]:.6g}), expected counts / row total within "
+                        f"{RENORMALIZE_TOLERANCE}",
+                    )
+            return matrices, count_edges, ""
+        if row_values is None:
+            return None, row_edges, ""
+        sums = row_values.sum(axis=2)
+        off = np.abs(sums - 1.0)
+        bad = False
+        far = off > RENORMALIZE_TOLERANCE + EXACT_SUM_TOLERANCE
+        for k, i in zip(*np.nonzero(far), strict=True):
+            self.fail(
+                f"rows_by_range.{TRUE_CLASSES[i]}[{k}]",
+                f"row sums to {sums[k, i]:.6g}, expected 1 (within {RENORMALIZE_TOLERANCE}) "
+                "or raw counts in a [counts_by_range] table",
+            )
+            bad = True
+        if bad:
+            return None, row_edges, ""
+        note = ""
+        if np.any(off > EXACT_SUM_TOLERANCE):
+            note = "rows_by_range renormalized to sum to 1 (rounded as written)"
+        return row_values / sums[:, :, None], row_edges, note
 
     def _clearance(self, data: Mapping, labels: tuple[str, ...] | None) -> dict:
         value_rule = f'a clearance in metres >= 0 or "{TRAVERSABLE}"'
@@ -552,6 +881,20 @@ class _Validator:
 
 def _is_number(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _is_probability(value: object) -> bool:
+    return _is_number(value) and 0 <= value <= 1
+
+
+def _is_interval(pair: object) -> bool:
+    """A [low, high] pair with 0 <= low <= high <= 1."""
+    return (
+        isinstance(pair, list)
+        and len(pair) == 2
+        and all(_is_number(x) and math.isfinite(x) for x in pair)
+        and 0 <= pair[0] <= pair[1] <= 1
+    )
 
 
 def _toml_string(text: str) -> str:
@@ -590,20 +933,26 @@ def format_model_file(
     *,
     provenance: Mapping[str, str | int],
     intervals: np.ndarray | None = None,
+    detection_intervals: np.ndarray | None = None,
+    range_intervals: np.ndarray | None = None,
     header: Sequence[str] = (),
     digits: int = 6,
 ) -> str:
     """The TOML text of a model file.
 
     A model with counts is written as [counts] (authoritative) plus [rows] rounded to ``digits``
-    decimals for the reader; one without as [rows] at full precision.
+    decimals for the reader; one without as [rows] at full precision. Range-binned matrices
+    follow the same rule ([counts_by_range] plus a rounded [rows_by_range], or
+    [rows_by_range] alone), and detection probabilities go to [detection].
 
     Args:
         model: the model to write; its name should equal the target file's stem.
         provenance: the [provenance] table (``kind`` first).
         intervals: optional (3, L, 2) 95% intervals per entry.
+        detection_intervals: optional (3, K, 2) 95% intervals of the detection probabilities.
+        range_intervals: optional (K, 3, L, 2) 95% intervals of the range-binned rows.
         header: comment lines for the top of the file (without ``#``).
-        digits: decimals of the [rows] echo of counts.
+        digits: decimals of the [rows] echo of counts and of the intervals.
     """
     lines = [f"# {line}".rstrip() for line in header]
     if lines:
@@ -639,7 +988,58 @@ def format_model_file(
     for label, clearance in zip(model.labels, model.clearance_m, strict=True):
         value = TRAVERSABLE if clearance is None else float(clearance)
         lines.append(f"{label} = {_toml_value(value)}")
+    lines += _detection_lines(model, detection_intervals, digits)
+    lines += _range_lines(model, range_intervals, digits)
     return "\n".join(lines) + "\n"
+
+
+def _detection_lines(
+    model: PerceptionModel, intervals: np.ndarray | None, digits: int
+) -> list[str]:
+    if model.detection is None:
+        return []
+    binned = model.detection_bins_m is not None
+    per = "per true class and range bin" if binned else "per true class"
+    lines = ["", f"[detection]  # P(detected) at a draw, {per}"]
+    if binned:
+        lines.append(f"range_bins_m = {_toml_value(list(model.detection_bins_m))}")
+    for c, row in zip(TRUE_CLASSES, model.detection, strict=True):
+        lines.append(f"{c} = {_toml_value(list(row) if binned else float(row[0]))}")
+    if intervals is not None:
+        lines += ["", "[detection.interval95]"]
+        for c, pairs in zip(TRUE_CLASSES, np.round(intervals, digits), strict=True):
+            value = [list(pair) for pair in pairs] if binned else list(pairs[0])
+            lines.append(f"{c} = {_toml_value(value)}")
+    return lines
+
+
+def _range_lines(model: PerceptionModel, intervals: np.ndarray | None, digits: int) -> list[str]:
+    if model.range_matrices is None:
+        return []
+    edges = f"range_bins_m = {_toml_value(list(model.range_bins_m))}"
+
+    def per_class(values: np.ndarray, convert) -> list[str]:
+        return [
+            f"{c} = {_toml_value([convert(row) for row in values[:, i]])}"
+            for i, c in enumerate(TRUE_CLASSES)
+        ]
+
+    lines = []
+    matrices = model.range_matrices
+    if model.range_counts is not None:
+        lines += ["", "[counts_by_range]  # per true class, one row per range bin", edges]
+        lines += per_class(model.range_counts, lambda row: [int(x) for x in row])
+        lines += ["", f"[rows_by_range]  # counts / row total per bin, rounded to {digits}"]
+        matrices = np.round(matrices, digits)
+    else:
+        lines += ["", "[rows_by_range]  # per true class, one row per range bin"]
+    lines.append(edges)
+    lines += per_class(matrices, list)
+    if intervals is not None:
+        lines += ["", "[rows_by_range.interval95]"]
+        rounded = np.round(intervals, digits)
+        lines += per_class(rounded, lambda row: [list(pair) for pair in row])
+    return lines
 
 
 def write_model_file(path: str | Path, text: str) -> ModelFile:

@@ -44,6 +44,18 @@ class PerceptionModel:
             every row from Dirichlet(counts + prior); needs ``counts``).
         prior: the Dirichlet concentration added to every count, > 0; read only when
             ``sample == "dirichlet"``.
+        detection: optional (3, K) probability that an object of each true class is detected
+            at a draw, per range bin; None: always detected (the paper).
+        detection_bins_m: the K + 1 range-bin edges of ``detection`` in metres (centre to
+            centre), or None when K = 1 (one probability per class at every range).
+        range_matrices: optional (K, 3, L) row-stochastic matrices, one per range bin, that
+            the sampler uses instead of ``matrix``; ``matrix`` stays the model's summary over
+            all ranges (what recall and macro-F1 report). Not with ``sample = "dirichlet"``.
+        range_bins_m: the K + 1 range-bin edges of ``range_matrices`` in metres.
+        range_counts: optional (K, 3, L) raw counts ``range_matrices`` was estimated from.
+
+    Range bins are [e0, e1), [e1, e2), ..., [e(K-1), eK] with e0 = 0 and strictly increasing
+    edges; the last one must reach the sensing range (``range_coverage_problem``).
     """
 
     name: str
@@ -55,6 +67,11 @@ class PerceptionModel:
     counts: np.ndarray | None = field(default=None, repr=False)
     sample: str = "fixed"
     prior: float = DEFAULT_DIRICHLET_PRIOR
+    detection: np.ndarray | None = field(default=None, repr=False)
+    detection_bins_m: tuple[float, ...] | None = None
+    range_matrices: np.ndarray | None = field(default=None, repr=False)
+    range_bins_m: tuple[float, ...] | None = None
+    range_counts: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         matrix = np.array(self.matrix, dtype=float)
@@ -100,6 +117,77 @@ class PerceptionModel:
             raise ValueError(f"model {self.name!r}: sample = 'dirichlet' needs counts")
         matrix.setflags(write=False)
         object.__setattr__(self, "matrix", matrix)
+        self._check_detection()
+        self._check_range_matrices(n_labels)
+
+    def _check_detection(self) -> None:
+        if self.detection is None:
+            if self.detection_bins_m is not None:
+                raise ValueError(f"model {self.name!r}: detection_bins_m without detection")
+            return
+        bins = self._bins("detection_bins_m", self.detection_bins_m)
+        detection = np.array(self.detection, dtype=float)
+        if detection.ndim == 1:
+            detection = detection[:, None]
+        n_bins = 1 if bins is None else len(bins) - 1
+        if detection.shape != (len(TRUE_CLASSES), n_bins):
+            raise ValueError(
+                f"model {self.name!r}: detection must be {len(TRUE_CLASSES)} x {n_bins} "
+                f"(true classes x range bins), got {detection.shape}"
+            )
+        if not np.all((detection >= 0) & (detection <= 1)):
+            raise ValueError(f"model {self.name!r}: detection probabilities must be in [0, 1]")
+        detection.setflags(write=False)
+        object.__setattr__(self, "detection", detection)
+        object.__setattr__(self, "detection_bins_m", bins)
+
+    def _check_range_matrices(self, n_labels: int) -> None:
+        if self.range_matrices is None:
+            if self.range_bins_m is not None or self.range_counts is not None:
+                raise ValueError(
+                    f"model {self.name!r}: range_bins_m or range_counts without range_matrices"
+                )
+            return
+        if self.sample != "fixed":
+            raise ValueError(
+                f"model {self.name!r}: range-binned matrices need sample = 'fixed', "
+                f"got {self.sample!r}"
+            )
+        bins = self._bins("range_bins_m", self.range_bins_m)
+        if bins is None:
+            raise ValueError(f"model {self.name!r}: range_matrices need range_bins_m")
+        shape = (len(bins) - 1, len(TRUE_CLASSES), n_labels)
+        matrices = np.array(self.range_matrices, dtype=float)
+        if matrices.shape != shape:
+            raise ValueError(
+                f"model {self.name!r}: range_matrices must be {shape} (bins x true classes x "
+                f"labels), got {matrices.shape}"
+            )
+        if not np.all(np.isfinite(matrices)) or np.any(matrices < 0):
+            raise ValueError(f"model {self.name!r}: range_matrices must be finite and >= 0")
+        sums = matrices.sum(axis=2)
+        if np.any(np.abs(sums - 1.0) > ROW_SUM_TOLERANCE):
+            raise ValueError(f"model {self.name!r}: every range-binned row must sum to 1")
+        matrices.setflags(write=False)
+        object.__setattr__(self, "range_matrices", matrices)
+        object.__setattr__(self, "range_bins_m", bins)
+        if self.range_counts is not None:
+            counts = np.array(self.range_counts, dtype=float)
+            if counts.shape != shape or not np.all(np.isfinite(counts)) or np.any(counts < 0):
+                raise ValueError(
+                    f"model {self.name!r}: range_counts must be finite, >= 0 and {shape}"
+                )
+            counts.setflags(write=False)
+            object.__setattr__(self, "range_counts", counts)
+
+    def _bins(self, what: str, bins: object) -> tuple[float, ...] | None:
+        if bins is None:
+            return None
+        edges = tuple(float(e) for e in bins)
+        problem = bin_edges_problem(edges)
+        if problem is not None:
+            raise ValueError(f"model {self.name!r}: {what}: {problem}")
+        return edges
 
     @property
     def clearance_array(self) -> np.ndarray:
@@ -167,6 +255,53 @@ def oracle() -> PerceptionModel:
         description="perfect three-way perception (identity matrix), the upper bound",
         provenance="definition: identity confusion matrix",
     )
+
+
+def bin_edges_problem(edges: tuple[float, ...] | list) -> str | None:
+    """What is wrong with a list of range-bin edges in metres, or None when it is usable.
+
+    Usable edges are at least two finite numbers, the first 0, strictly increasing.
+    """
+    if len(edges) < 2:
+        return f"{len(edges)} edges, expected at least 2 (bins [e0, e1), ..., [e(K-1), eK])"
+    if not all(math.isfinite(e) for e in edges):
+        return "expected finite edges in metres"
+    if edges[0] != 0:
+        return f"first edge {edges[0]:g}, expected 0 (bins start at the drone)"
+    for lower, upper in zip(edges, edges[1:]):
+        if not upper > lower:
+            return f"edge {upper:g} follows {lower:g}, expected strictly increasing edges"
+    return None
+
+
+def range_bin(edges: tuple[float, ...], distance_m: float) -> int:
+    """The bin of ``distance_m`` among ``edges``: k where e_k <= d < e_(k+1), the last closed.
+
+    A distance beyond the last edge (which ``range_coverage_problem`` rules out within the
+    sensing range) falls in the last bin.
+    """
+    k = 0
+    last = len(edges) - 2
+    while k < last and distance_m >= edges[k + 1]:
+        k += 1
+    return k
+
+
+def range_coverage_problem(model: PerceptionModel, range_m: float) -> str | None:
+    """Why ``model``'s range bins do not cover a sensor of ``range_m`` metres, or None.
+
+    Every object within range must fall into a bin: the last edge must be >= the range.
+    """
+    for what, edges in (
+        ("[detection] range_bins_m", model.detection_bins_m),
+        ("[rows_by_range] range_bins_m", model.range_bins_m),
+    ):
+        if edges is not None and edges[-1] < range_m:
+            return (
+                f"model {model.name!r}: {what} end at {edges[-1]:g} m, below the sensing range "
+                f"perception.range_m = {range_m:g} m, expected the last edge >= the range"
+            )
+    return None
 
 
 BUILTIN_MODELS = {"oracle": oracle}
