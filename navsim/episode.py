@@ -26,6 +26,7 @@ from navsim.config import TRUE_CLASSES, Scenario
 from navsim.dynamics import PathTracker
 from navsim.perception.model import episode_matrix
 from navsim.perception.sampler import UNSEEN, LabelSampler
+from navsim.perception.sight import Heading
 from navsim.physics import Physics
 from navsim.planner.grid import Occupancy, VoxelGrid, blocking_radii
 from navsim.planner.plan import Plan, plan_path
@@ -39,8 +40,10 @@ class Trace:
     """Per-control-step record of an episode, for pictures and debugging.
 
     ``steps`` holds, at the start of every control step: time, position, velocity, the
-    commanded acceleration, the believed label of every object (-1: unseen) and the index of
-    the plan being flown (-1: none, hovering). ``plans`` holds every plan made.
+    commanded acceleration, the believed label of every object (-1: unseen), the index of
+    the plan being flown (-1: none, hovering), and the objects whose label was drawn
+    (``drawn``) or that were due and in sight but not detected (``missed``) at that step.
+    ``plans`` holds every plan made.
     """
 
     world: dict = field(default_factory=dict)
@@ -94,6 +97,8 @@ def _trace_step(t, position, velocity, accel, sampler: LabelSampler, plan: int) 
         "a": accel.tolist(),
         "labels": sampler.labels.tolist(),
         "plan": plan,
+        "drawn": sampler.drawn.tolist(),
+        "missed": sampler.missed.tolist(),
     }
 
 
@@ -132,7 +137,10 @@ def run_episode(
     physics = Physics(world, drone)
     physics.reset(start)
     matrix = episode_matrix(agent.model, episode_rng(seed, n_objects, agent.name))
-    sampler = LabelSampler(world, matrix, scenario.perception, seed=seed, agent=agent.name)
+    sampler = LabelSampler(
+        world, matrix, scenario.perception, seed=seed, agent=agent.name, model=agent.model
+    )
+    heading = Heading(goal - start, scenario.perception.heading_min_speed_mps)
     grid = VoxelGrid(scenario.world.size_m, planner_cfg.cell_m)
     occupancy = Occupancy(grid, world.centres_m)
     label_clearance = agent.model.clearance_array
@@ -162,7 +170,7 @@ def run_episode(
         t0 = step * drone.dt_s
         position, velocity = physics.position_m, physics.velocity_mps
 
-        changed = sampler.perceive(position)
+        changed = sampler.perceive(position, heading.update(velocity))
         if changed.size:
             labels = sampler.labels[changed]
             clearance = np.where(labels == UNSEEN, np.nan, label_clearance[labels])

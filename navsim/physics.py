@@ -5,7 +5,8 @@ Under a force held constant over a control step the velocity follows the double 
 exactly with either integrator; MuJoCo's semi-implicit Euler (the default) overshoots the
 displacement by a h t / 2, RK4 (``drone.integrator = "rk4"``) reproduces p + v t + a t^2 / 2
 exactly at three times the cost. MuJoCo adds the contacts. Object geoms are static children of
-the world body; background geoms have no collision bits, so only id/ood objects can be hit.
+the world body; background geoms have no collision bits, so only id/ood objects can be hit,
+and sit in their own geom group, so that line-of-sight rays can leave them out.
 """
 
 from __future__ import annotations
@@ -20,6 +21,13 @@ from navsim.world import BG, ID, OOD, World
 
 DRONE_MASS_KG = 1.0
 """The drone's mass. Actuator gain equals the mass, so the control input is an acceleration."""
+
+OBSTACLE_GEOM_GROUP = 0
+"""MuJoCo geom group of the id/ood objects: what a line-of-sight ray tests (``mj_ray``)."""
+
+BG_GEOM_GROUP = 1
+"""MuJoCo geom group of the bg objects, left out of line-of-sight rays (they occlude nothing).
+Groups 0-2 are drawn by MuJoCo's default visual options, so renders are unchanged."""
 
 CLASS_RGBA = {
     ID: (0.20, 0.45, 0.85, 1.0),
@@ -64,6 +72,7 @@ def build_model(world: World, drone: DroneConfig) -> mujoco.MjModel:
             pos=[float(x) for x in centre],
             contype=bits,
             conaffinity=bits,
+            group=BG_GEOM_GROUP if cls == BG else OBSTACLE_GEOM_GROUP,
             rgba=list(CLASS_RGBA[int(cls)]),
         )
     return spec.compile()

@@ -5,6 +5,33 @@ The label is redrawn only once the drone has moved at least ``redraw_distance_m`
 bearing from the object to the drone has turned at least ``redraw_angle_deg`` since, the
 position of the last draw. Each object draws from its own stream keyed by (seed, N, agent,
 object index), so a label sequence depends on nothing but the drone's own trajectory.
+
+Beyond the paper, each opt-in and off by default:
+
+- **Field of view and occlusion** (``perception.fov_deg``, ``perception.occlusion``; geometry
+  in ``navsim.perception.sight``). An object whose draw is due but which is out of view or
+  hidden is not observed: nothing is drawn, nothing changes, and it stays due, so it is drawn
+  at the first control step it comes into sight.
+- **Detection probability** (the model's [detection] table, per true class and range bin).
+  At a due draw the object is first detected with that probability; a missed object yields no
+  observation, and the belief keeps what it had (its remembered label, or unseen). A miss
+  counts as a draw for persistence: the object is due again only after the viewpoint has
+  changed by the same 5 m / 25 degrees. That is what a real detector does under the paper's
+  own argument for persistence: frames from nearly the same viewpoint are nearly the same
+  image, so a detector that misses an object in one misses it in the next; redrawing the
+  detection every 0.2 s from a standing drone would instead make any detection rate above
+  zero look like certain detection within a second, and would let a hovering drone see
+  without moving.
+- **Range-binned matrices** (the model's [rows_by_range]): the label is drawn from the row of
+  the bin the object's distance falls in at the draw.
+- **Correlated errors** (``perception.redraw_keep_probability`` k): at a due draw of an
+  object that has a label, the label is kept with probability k, otherwise drawn afresh.
+
+The random numbers of one draw come from the object's own stream in a fixed order: the
+detection (only when P(detected) < 1 in that class and bin), the keep decision (only when
+0 < k < 1 and the object has a label), then the label (unless kept). With every option at its
+default no extra number is drawn, so episodes are bit-identical to the paper's sampler; a
+detection table of ones is the same as none.
 """
 
 from __future__ import annotations
@@ -15,6 +42,8 @@ import numba
 import numpy as np
 
 from navsim.config import PerceptionConfig
+from navsim.perception.model import PerceptionModel, range_bin, range_coverage_problem
+from navsim.perception.sight import in_sight, occluders
 from navsim.seeding import object_rng
 from navsim.world import World
 
@@ -26,11 +55,24 @@ class LabelSampler:
     """The belief of one agent in one episode: a label per object, or UNSEEN.
 
     Args:
-        world: the ground truth; only classes and centres are read.
+        world: the ground truth; classes and centres are read (and radii, for occlusion).
         matrix: (3, L) row-stochastic confusion matrix for this episode.
-        config: range and persistence thresholds.
+        config: range, persistence, field of view, occlusion and keep probability.
         seed: the episode seed.
         agent: the agent's name (keys the per-object streams).
+        model: the agent's model, for its detection table and range-binned matrices (None:
+            neither, the paper's sensor).
+
+    Attributes:
+        labels: (n,) the believed label index per object, or UNSEEN.
+        draws: labels drawn so far (detected observations, kept labels included).
+        changes: belief changes so far.
+        misses: (n,) per object, the draws at which it was not detected.
+        drawn: objects whose label was drawn at the last ``perceive`` (detected).
+        missed: objects due, in sight and not detected at the last ``perceive``.
+
+    Raises:
+        ValueError: when the model's range bins do not reach ``config.range_m``.
     """
 
     def __init__(
@@ -41,14 +83,34 @@ class LabelSampler:
         *,
         seed: int,
         agent: str,
+        model: PerceptionModel | None = None,
     ) -> None:
         self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
+        self._radii = np.asarray(world.radii_m, dtype=np.float64)
+        self._occluders = occluders(world)
         self._classes = world.classes
         self._cumulative = np.cumsum(np.asarray(matrix, dtype=float), axis=1)
         self._n_labels = self._cumulative.shape[1]
         self._rows = [row.tolist() for row in self._cumulative]
         self._config = config
         self._cos_redraw = math.cos(math.radians(config.redraw_angle_deg))
+        self._in_sight_test = config.fov_deg < 360 or config.occlusion
+        self._keep = config.redraw_keep_probability
+        self._detection, self._detection_bins = None, None
+        self._range_rows, self._range_bins = None, None
+        if model is not None:
+            problem = range_coverage_problem(model, config.range_m)
+            if problem is not None:
+                raise ValueError(problem)
+            if model.detection is not None:
+                self._detection = model.detection.tolist()
+                self._detection_bins = model.detection_bins_m
+            if model.range_matrices is not None:
+                self._range_rows = [
+                    [row.tolist() for row in np.cumsum(bin_matrix, axis=1)]
+                    for bin_matrix in model.range_matrices
+                ]
+                self._range_bins = model.range_bins_m
         self._seed = seed
         self._agent = agent
         n = world.n_objects
@@ -57,12 +119,22 @@ class LabelSampler:
         self._rngs: list[np.random.Generator | None] = [None] * n
         self.draws = 0
         self.changes = 0
+        self.misses = np.zeros(n, dtype=np.int64)
+        self.drawn = np.empty(0, dtype=np.int64)
+        self.missed = np.empty(0, dtype=np.int64)
 
-    def perceive(self, position_m: np.ndarray) -> np.ndarray:
-        """Observe from ``position_m``; return the indices of objects whose label changed."""
+    def perceive(self, position_m: np.ndarray, heading: np.ndarray | None = None) -> np.ndarray:
+        """Observe from ``position_m``; return the indices of objects whose label changed.
+
+        Args:
+            position_m: (3,) the drone's centre.
+            heading: (3,) the sensor's unit heading (``navsim.perception.sight.Heading``);
+                needed only with a field of view below 360 degrees.
+        """
         config = self._config
+        position = np.asarray(position_m, dtype=np.float64)
         in_range, due = _visibility(
-            np.asarray(position_m, dtype=np.float64),
+            position,
             self._centres,
             self._last_draw_m,
             config.range_m,
@@ -75,26 +147,71 @@ class LabelSampler:
             self.labels[forgotten] = UNSEEN
             self._last_draw_m[forgotten] = np.nan
         changed = list(forgotten)
-        for i in np.flatnonzero(due):
-            label = self._draw(i)
+        candidates = np.flatnonzero(due)
+        if self._in_sight_test and candidates.size:
+            visible = in_sight(
+                position,
+                heading,
+                self._centres,
+                self._radii,
+                self._occluders,
+                candidates,
+                fov_deg=config.fov_deg,
+                occlusion=config.occlusion,
+            )
+            candidates = candidates[visible]
+        drawn, missed = [], []
+        for i in candidates:
+            label = self._draw(i, position)
             self._last_draw_m[i] = position_m
+            if label is None:
+                missed.append(i)
+                continue
+            drawn.append(i)
             if label != self.labels[i]:
                 self.labels[i] = label
                 changed.append(i)
+        self.drawn = np.asarray(drawn, dtype=np.int64)
+        self.missed = np.asarray(missed, dtype=np.int64)
         self.changes += len(changed)
         return np.asarray(changed, dtype=np.int64)
 
-    def _draw(self, i: int) -> int:
+    def _draw(self, i: int, position: np.ndarray) -> int | None:
+        """One due draw of object ``i``: its new label, or None when it was not detected."""
         rng = self._rngs[i]
         if rng is None:
             rng = self._rngs[i] = object_rng(self._seed, len(self.labels), self._agent, int(i))
+        true_class = self._classes[i]
+        distance = None
+        if self._detection is not None:
+            k = 0
+            if self._detection_bins is not None:
+                distance = self._distance(i, position)
+                k = range_bin(self._detection_bins, distance)
+            detected = self._detection[true_class][k]
+            if detected < 1.0 and not rng.random() < detected:
+                self.misses[i] += 1
+                return None
         self.draws += 1
+        current = int(self.labels[i])
+        keep = self._keep
+        if keep > 0.0 and current != UNSEEN and (keep >= 1.0 or rng.random() < keep):
+            return current
+        if self._range_rows is None:
+            row = self._rows[true_class]
+        else:
+            if distance is None:
+                distance = self._distance(i, position)
+            row = self._range_rows[range_bin(self._range_bins, distance)][true_class]
         u = rng.random()
-        row = self._rows[self._classes[i]]
         for label, edge in enumerate(row):
             if u < edge:
                 return label
         return self._n_labels - 1  # u at the rounding edge of the last cumulative sum
+
+    def _distance(self, i: int, position: np.ndarray) -> float:
+        offset = self._centres[i] - position
+        return math.sqrt(float(offset @ offset))
 
 
 @numba.njit(cache=True)
