@@ -2,11 +2,13 @@
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from navsim.agents import Agent
+from navsim.cli import main
 from navsim.config import PerceptionConfig, Scenario
 from navsim.episode import Trace, run_episode
 from navsim.perception.model import three_way
@@ -122,3 +124,14 @@ def test_misses_leave_the_belief_and_count_as_draws():
     for k, i in missed:
         previous = trace.steps[k - 1]["labels"][i] if k else -1
         assert trace.steps[k]["labels"][i] == previous
+
+
+def test_a_model_whose_bins_stop_short_of_the_range_is_one_line_exit_2(tmp_path, capsys):
+    model = Path(__file__).parent / "scenarios" / "models" / "short-bins.toml"
+    trace = tmp_path / "t.json"
+    assert main(["run", "--agent", str(model), "--objects", "3", "--trace", str(trace)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and not trace.exists()
+    (line,) = captured.err.splitlines()
+    assert line.startswith("navsim run: --agent: model 'short-bins': [detection] range_bins_m")
+    assert "below the sensing range" in line

@@ -41,6 +41,12 @@ MALFORMED = {
     "bad_section_not_table": ("drone", "expected a table"),
     "bad_radius_range": ("world.radius_range_m", "0 < lo <= hi"),
     "bad_nan": ("perception.range_m", "got nan"),
+    "bad_fov_negative": ("perception.fov_deg", "in (0, 360] degrees, got -10.0"),
+    "bad_fov_over_360": ("perception.fov_deg", "in (0, 360] degrees, got 400.0"),
+    "bad_keep_probability": ("perception.redraw_keep_probability", "in [0, 1], got 1.5"),
+    "bad_occlusion_not_bool": ("perception.occlusion", "expected true or false, got 'yes'"),
+    "bad_heading_speed": ("perception.heading_min_speed_mps", ">= 0.001 m/s, got 0.0"),
+    "bad_bins_short_of_range": ("agents.short", "end at 20 m, below the sensing range"),
 }
 
 
@@ -195,3 +201,32 @@ def test_content_hash_changes_with_anything_that_decides_an_outcome(tmp_path):
     ]
     hashes = {load_scenario(path).content_hash for path in changed}
     assert reference not in hashes and len(hashes) == len(changed)
+
+
+def test_opt_in_sensing_fields_enter_the_hash_only_away_from_their_defaults(tmp_path):
+    plain = tmp_path / "plain.toml"
+    plain.write_text('name = "s"\n[agents]\noracle = "oracle"\n')
+    spelled = tmp_path / "spelled.toml"
+    spelled.write_text(
+        'name = "s"\n[agents]\noracle = "oracle"\n[perception]\nfov_deg = 360.0\n'
+        "occlusion = false\n"
+        "redraw_keep_probability = 0.0\nheading_min_speed_mps = 0.1\n"
+    )
+    narrow = tmp_path / "narrow.toml"
+    narrow.write_text('name = "s"\n[agents]\noracle = "oracle"\n[perception]\nfov_deg = 90.0\n')
+    hashes = [load_scenario(p).content_hash for p in (plain, spelled, narrow)]
+    assert hashes[0] == hashes[1] != hashes[2]
+
+
+def test_a_models_detection_table_enters_the_hash(tmp_path):
+    model = (SCENARIO_DIR / "perception" / "yolov8-aot-m0.toml").read_text()
+    (tmp_path / "yolov8-aot-m0.toml").write_text(model)
+    (tmp_path / "detecting").mkdir()
+    detecting = model + "\n[detection]\nid = 0.9\nood = 0.5\nbg = 1.0\n"
+    (tmp_path / "detecting" / "yolov8-aot-m0.toml").write_text(detecting)
+    hashes = []
+    for folder in (".", "detecting"):
+        scenario = tmp_path / f"s-{folder.strip('.') or 'plain'}.toml"
+        scenario.write_text(f'name = "s"\n[agents]\nm0 = "{folder}/yolov8-aot-m0.toml"\n')
+        hashes.append(load_scenario(scenario).content_hash)
+    assert hashes[0] != hashes[1]

@@ -245,6 +245,7 @@ def format_model(loaded: ModelFile) -> str:
         for i, true_class in enumerate(TRUE_CLASSES):
             cells = "".join(f"{f'[{lo:.3f}, {hi:.3f}]':>17}" for lo, hi in loaded.intervals[i])
             lines.append(f"  {true_class:<14}{cells}")
+    lines += _sensing_lines(loaded, width)
     lines += [
         "",
         f"  macro-F1 at equal class shares: {macro_f1(model):.3f}",
@@ -255,6 +256,38 @@ def format_model(loaded: ModelFile) -> str:
         ),
     ]
     return "\n".join(lines)
+
+
+def _bin_names(edges: tuple[float, ...] | None) -> list[str]:
+    """Readable range bins: [0, 10) m, ..., [20, 30] m (the last one closed)."""
+    if edges is None:
+        return ["any range"]
+    last = len(edges) - 2
+    return [
+        f"[{lo:g}, {hi:g}{']' if k == last else ')'} m"
+        for k, (lo, hi) in enumerate(zip(edges, edges[1:]))
+    ]
+
+
+def _sensing_lines(loaded: ModelFile, width: int) -> list[str]:
+    """The [detection] and [rows_by_range] tables, if the model has them."""
+    model = loaded.model
+    lines = []
+    if model.detection is not None:
+        names = _bin_names(model.detection_bins_m)
+        column = max(12, *(len(name) + 1 for name in names))
+        lines += ["", "  detection    " + "".join(f"{name:>{column}}" for name in names)]
+        for i, true_class in enumerate(TRUE_CLASSES):
+            cells = "".join(f"{p:>{column}.3f}" for p in model.detection[i])
+            lines.append(f"  {true_class:<12} {cells}")
+    if model.range_matrices is not None:
+        lines += ["", "  rows by range (the sampler draws from these; the matrix above sums up)"]
+        for name, matrix in zip(_bin_names(model.range_bins_m), model.range_matrices):
+            lines.append(f"  {name:<14}" + "".join(f"{label:>{width}}" for label in model.labels))
+            for i, true_class in enumerate(TRUE_CLASSES):
+                cells = "".join(f"{p:>{width}.3f}" for p in matrix[i])
+                lines.append(f"    {true_class:<10} {cells}")
+    return lines
 
 
 def _validate(args: argparse.Namespace) -> int:

@@ -1,3 +1,4 @@
+import dataclasses
 import math
 import tomllib
 from pathlib import Path
@@ -47,6 +48,22 @@ MALFORMED = {
     "name-mismatch": ("name", 1),
     "unknown-true-class": ("rows.car", 1),
     "two-class-three-columns": ("rows.id", 3),
+    "detection-above-one": ("detection.ood[1]", 1),
+    "detection-negative": ("detection.ood", 1),
+    "detection-bins-not-increasing": ("detection.range_bins_m", 1),
+    "detection-bins-not-from-zero": ("detection.range_bins_m", 1),
+    "detection-wrong-length": ("detection.bg", 1),
+    "detection-list-without-bins": ("detection.id", 1),
+    "detection-unknown-key": ("detection.range_bin_m", 1),
+    "detection-missing-class": ("detection.bg", 1),
+    "detection-interval-reversed": ("detection.interval95.id[0]", 1),
+    "rows-by-range-sum": ("rows_by_range.ood[1]", 1),
+    "rows-by-range-without-bins": ("rows_by_range.range_bins_m", 1),
+    "rows-by-range-bin-count": ("rows_by_range.id", 1),
+    "rows-by-range-negative": ("rows_by_range.bg[1][ood]", 1),
+    "counts-by-range-zero-row": ("counts_by_range.bg[1]", 1),
+    "rows-by-range-disagree-with-counts": ("rows_by_range.bg[1][id]", 2),
+    "dirichlet-with-rows-by-range": ("sample", 1),
 }
 
 
@@ -254,3 +271,94 @@ def test_model_type_checks_sampling_fields():
         PerceptionModel("m", ("id", "ood", "bg"), np.eye(3), (3.0, 12.0, None), sample="bayes")
     with pytest.raises(ValueError, match="prior must be > 0"):
         three_way("m", np.eye(3), counts=np.eye(3), sample="dirichlet", prior=0.0)
+
+
+SENSING_TABLES = """
+[detection]
+range_bins_m = [0, 10, 20, 30]
+id = [0.95, 0.90, 0.70]
+ood = [0.60, 0.45, 0.30]
+bg = [1.0, 1.0, 1.0]
+
+[rows_by_range]
+range_bins_m = [0, 15, 30]
+id = [[0.9, 0.08, 0.02], [0.7, 0.2, 0.1]]
+ood = [[0.1, 0.85, 0.05], [0.3, 0.6, 0.1]]
+bg = [[0.0, 0.1, 0.9], [0.1, 0.4, 0.5]]
+"""
+
+
+def sensing_file(tmp_path, tables=SENSING_TABLES, name="sensing"):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(
+        f'name = "{name}"\ndescription = "x"\nlabels = ["id", "ood", "bg"]\n'
+        '[provenance]\nkind = "assumption"\nreasoning = "r"\n'
+        "[rows]\nid = [0.8, 0.15, 0.05]\nood = [0.2, 0.7, 0.1]\nbg = [0.05, 0.25, 0.7]\n"
+        '[clearance_m]\nid = 3\nood = 12\nbg = "traversable"\n' + tables
+    )
+    return path
+
+
+def test_sensing_tables_are_read_into_the_model(tmp_path):
+    model = read_model_file(sensing_file(tmp_path)).model
+    assert model.detection_bins_m == (0.0, 10.0, 20.0, 30.0)
+    np.testing.assert_array_equal(model.detection[1], [0.60, 0.45, 0.30])
+    assert model.range_bins_m == (0.0, 15.0, 30.0)
+    np.testing.assert_allclose(model.range_matrices[1, 2], [0.1, 0.4, 0.5])
+    np.testing.assert_allclose(model.matrix[0], [0.8, 0.15, 0.05])  # the summary stays
+
+
+def test_a_constant_detection_table_has_one_bin(tmp_path):
+    tables = "[detection]\nid = 0.9\nood = 0.5\nbg = 1\n"
+    model = read_model_file(sensing_file(tmp_path, tables)).model
+    assert model.detection_bins_m is None
+    np.testing.assert_array_equal(model.detection, [[0.9], [0.5], [1.0]])
+
+
+@pytest.mark.parametrize("with_counts", [False, True])
+def test_sensing_tables_are_written_and_read_back(tmp_path, with_counts):
+    base = three_way("round", np.eye(3), description="d")
+    counts = np.array(
+        [
+            [[90, 8, 2], [10, 85, 5], [1, 10, 89]],
+            [[70, 20, 10], [30, 60, 10], [10, 40, 50]],
+        ]
+    )
+    model = dataclasses.replace(
+        base,
+        detection=np.array([[0.9, 0.8], [0.5, 0.4], [1.0, 1.0]]),
+        detection_bins_m=(0.0, 15.0, 30.0),
+        range_matrices=counts / counts.sum(axis=2, keepdims=True),
+        range_bins_m=(0.0, 12.5, 30.0),
+        range_counts=counts if with_counts else None,
+    )
+    detection_intervals = np.stack(
+        [model.detection - 0.05, np.minimum(model.detection + 0.05, 1)], -1
+    )
+    range_intervals = np.stack(
+        [model.range_matrices * 0.9, np.minimum(model.range_matrices * 1.1, 1)], -1
+    )
+    text = format_model_file(
+        model,
+        provenance={"kind": "definition", "text": "t"},
+        detection_intervals=detection_intervals,
+        range_intervals=range_intervals,
+    )
+    back = write_model_file(tmp_path / "round.toml", text)
+    np.testing.assert_array_equal(back.model.detection, model.detection)
+    assert back.model.detection_bins_m == model.detection_bins_m
+    assert back.model.range_bins_m == model.range_bins_m
+    np.testing.assert_allclose(back.model.range_matrices, model.range_matrices, rtol=1e-12)
+    np.testing.assert_allclose(back.detection_intervals, detection_intervals, atol=1e-6)
+    np.testing.assert_allclose(back.range_intervals, range_intervals, atol=1e-6)
+    if with_counts:
+        np.testing.assert_array_equal(back.model.range_counts, counts)
+    else:
+        assert back.model.range_counts is None
+
+
+def test_show_prints_the_sensing_tables(tmp_path, capsys):
+    assert main(["perception", "show", str(sensing_file(tmp_path))]) == 0
+    out = capsys.readouterr().out
+    assert "detection" in out and "0.450" in out and "[10, 20) m" in out
+    assert "rows by range" in out and "[15, 30] m" in out
