@@ -32,7 +32,12 @@ from navsim.perception.files import (
     format_model_file,
     write_model_file,
 )
-from navsim.perception.model import DEFAULT_DIRICHLET_PRIOR, class_recall, macro_f1
+from navsim.perception.model import (
+    DEFAULT_DIRICHLET_PRIOR,
+    bin_edges_problem,
+    class_recall,
+    macro_f1,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -70,7 +75,9 @@ def add_parser(subparsers) -> None:
             "ood, bg) and (a) a column of predicted labels (default), (b) one score column per "
             "label with --novelty-recall R: add the smallest offset to the ood score at which "
             "ood recall reaches R, then argmax, or (c) an objectness column with --threshold T "
-            "(a two-class object/none model)."
+            "(a two-class object/none model). Under (a), rows labelled 'missed' are objects "
+            "the detector did not find: they give the detection probability per true class. "
+            "--range-column with --range-bins also bins the counts (and detection) by range."
         ),
     )
     build.add_argument("table", metavar="TABLE.csv")
@@ -119,6 +126,18 @@ def add_parser(subparsers) -> None:
         type=positive_float,
         help=f"Dirichlet concentration per count (default: {DEFAULT_DIRICHLET_PRIOR:g})",
     )
+    build.add_argument(
+        "--range-column",
+        metavar="COLUMN",
+        help="distance of each row's object in metres: also write range-binned rows (and "
+        "detection probabilities) over --range-bins",
+    )
+    build.add_argument(
+        "--range-bins",
+        type=_edges,
+        metavar="E0,E1,...",
+        help="range-bin edges in metres from 0, e.g. 0,10,20,30 (with --range-column)",
+    )
     build.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     build.set_defaults(handler=_from_detections)
 
@@ -140,6 +159,19 @@ def _finite(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     return value
+
+
+def _edges(text: str) -> tuple[float, ...]:
+    try:
+        edges = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated edges in metres, e.g. 0,10,20,30, got {text!r}"
+        ) from None
+    problem = bin_edges_problem(edges)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(f"{text!r}: {problem}")
+    return edges
 
 
 def _recall(text: str) -> float:
@@ -325,6 +357,17 @@ def _from_detections(args: argparse.Namespace) -> int:
         raise UsageError(f"{prefix}: --out: folder {out.parent} does not exist")
     if args.prior is not None and args.sample != "dirichlet":
         raise UsageError(f"{prefix}: --prior: only meaningful with --sample dirichlet")
+    if (args.range_column is None) != (args.range_bins is None):
+        given, needed = (
+            ("--range-column", "--range-bins") if args.range_bins is None
+            else ("--range-bins", "--range-column")
+        )  # fmt: skip
+        raise UsageError(f"{prefix}: {given}: expected {needed} as well")
+    if args.range_column is not None and args.sample == "dirichlet":
+        raise UsageError(
+            f"{prefix}: --sample: range-binned rows are fixed, expected --sample fixed with "
+            "--range-column"
+        )
     if args.novelty_recall is not None:
         rule = NoveltyRecall(args.novelty_recall, tuple(args.score_columns))
     elif args.threshold is not None:
@@ -332,12 +375,21 @@ def _from_detections(args: argparse.Namespace) -> int:
     else:
         rule = PredictedLabels(args.predicted_column)
     try:
-        true, features, labels = read_detections(args.table, rule, true_column=args.true_column)
+        table = read_detections(
+            args.table,
+            rule,
+            true_column=args.true_column,
+            range_column=args.range_column,
+            range_bins_m=args.range_bins,
+        )
     except DetectionTableError as exc:
         raise UsageError(str(exc)) from None
     result = estimate(
-        true, features, rule, labels=labels, n_bootstrap=args.bootstrap, rng=args.seed
-    )
+        table.true, table.features, rule, labels=table.labels, n_bootstrap=args.bootstrap,
+        rng=args.seed, missed=table.missed, ranges_m=table.ranges_m,
+        range_bins_m=table.range_bins_m,
+    )  # fmt: skip
+    labels = table.labels
     model = to_model(
         result,
         name=name,
@@ -345,19 +397,30 @@ def _from_detections(args: argparse.Namespace) -> int:
         sample=args.sample,
         prior=DEFAULT_DIRICHLET_PRIOR if args.prior is None else args.prior,
     )
+    detected = result.rows_used - result.missed
+    missed = f", {result.missed} missed objects" if result.missed else ""
     header = [
         f"Built by `navsim perception from-detections` from {args.table} "
-        f"({result.rows_used} detections).",
+        f"({detected} detections{missed}).",
         "[counts] is the estimate; [rows] repeats counts / row total for reading.",
     ]
     if result.intervals is not None:
         header.append(
             "[interval95] holds, per entry, the bootstrap 95% interval of the probability."
         )
+    if result.range_counts is not None:
+        header.append(
+            f"[counts_by_range] bins the same detections by {args.range_column} (metres); "
+            "the sampler draws from [rows_by_range]."
+        )
+    if result.detection is not None:
+        header.append("[detection] is detected / (detected + missed) per true class and bin.")
     text = format_model_file(
         model,
         provenance=provenance_table(result, args.table),
         intervals=result.intervals,
+        detection_intervals=result.detection_intervals,
+        range_intervals=result.range_intervals,
         header=header,
     )
     try:
@@ -371,7 +434,7 @@ def _from_detections(args: argparse.Namespace) -> int:
     )
     counts = np.asarray(result.counts).sum(axis=1)
     print(
-        f"wrote {out}: {len(labels)}-label model {name!r} from {result.rows_used} detections "
-        f"(id {counts[0]}, ood {counts[1]}, bg {counts[2]}){recall}"
+        f"wrote {out}: {len(labels)}-label model {name!r} from {detected} detections "
+        f"(id {counts[0]}, ood {counts[1]}, bg {counts[2]}){missed}{recall}"
     )
     return 0

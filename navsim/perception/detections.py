@@ -12,6 +12,18 @@ own detector, with a column of true classes (id, ood, bg) and one of three input
 A row with an unknown label or a missing value is an error naming the row: nothing is dropped
 silently. The result holds the counts, and stratified bootstrap 95% intervals per entry (rows
 resampled within each true class, the rule refitted in every resample).
+
+Beyond the paper, two optional inputs:
+
+- **Missed objects** (rule (a)): a row whose predicted label is ``missed`` is a ground-truth
+  object the detector did not find. Such rows do not enter the confusion matrix; they give the
+  probability of detection per true class, detected / (detected + missed).
+- **Range** (any rule): a column of distances in metres and bin edges. The counts, and the
+  detection probabilities, are then also taken per range bin (the rule is fitted once on the
+  whole table: a detector has one operating point), each bin and class needing at least one
+  detection. The pooled counts and their intervals are exactly those of the table without
+  the range column; the bootstrap of the binned entries (resampled within each true class and
+  bin) and of the detection probabilities (binomial) comes after, from the same generator.
 """
 
 from __future__ import annotations
@@ -44,6 +56,9 @@ DEFAULT_BOOTSTRAP = 1000
 
 _OOD = THREE_WAY_LABELS.index("ood")
 _RECALL_SLACK = 1e-9
+
+MISSED = "missed"
+"""Rule (a): the predicted label of a ground-truth object the detector did not find."""
 
 
 class DetectionTableError(ValueError):
@@ -102,6 +117,14 @@ class Estimate:
         offset: the ood score offset tau of rule (b), else None.
         novelty_recall: the ood recall reached on the table under rule (b), else None.
         bootstrap: one line describing the bootstrap, or "" when none.
+        range_bins_m: the range-bin edges, or None without a range column.
+        range_counts: (K, 3, L) detections per bin, true class and label, or None.
+        range_intervals: (K, 3, L, 2) bootstrap 95% intervals of the binned rows, or None.
+        detection: (3, K) detected / all rows per true class (and bin; K = 1 without bins),
+            or None when the table has no missed rows.
+        objects: (3, K) rows (detected and missed) per true class and bin.
+        detection_intervals: (3, K, 2) bootstrap 95% intervals of ``detection``, or None.
+        missed: rows labelled ``missed``.
     """
 
     labels: tuple[str, ...]
@@ -112,11 +135,47 @@ class Estimate:
     offset: float | None = None
     novelty_recall: float | None = None
     bootstrap: str = ""
+    range_bins_m: tuple[float, ...] | None = None
+    range_counts: np.ndarray | None = None
+    range_intervals: np.ndarray | None = None
+    detection: np.ndarray | None = None
+    objects: np.ndarray | None = None
+    detection_intervals: np.ndarray | None = None
+    missed: int = 0
 
     @property
     def matrix(self) -> np.ndarray:
         """(3, L) counts / row totals."""
         return self.counts / self.counts.sum(axis=1, keepdims=True)
+
+    @property
+    def range_matrices(self) -> np.ndarray | None:
+        """(K, 3, L) binned counts / their row totals, or None."""
+        if self.range_counts is None:
+            return None
+        return self.range_counts / self.range_counts.sum(axis=2, keepdims=True)
+
+
+@dataclass(frozen=True)
+class DetectionTable:
+    """The rows of a detection table, as a rule reads them.
+
+    Attributes:
+        true: (n,) true-class indices (TRUE_CLASSES order), every row.
+        features: per row, what the rule reads: label indices (a; -1 on missed rows), (n, 3)
+            scores (b) or (n,) objectness (c).
+        labels: the label set.
+        missed: (n,) True where the row is a ground-truth object the detector did not find.
+        ranges_m: (n,) distances in metres from the range column, or None.
+        range_bins_m: the bin edges the ranges were checked against, or None.
+    """
+
+    true: np.ndarray
+    features: np.ndarray
+    labels: tuple[str, ...]
+    missed: np.ndarray
+    ranges_m: np.ndarray | None = None
+    range_bins_m: tuple[float, ...] | None = None
 
 
 def margins(scores: np.ndarray) -> np.ndarray:
@@ -188,29 +247,41 @@ def estimate(
     labels: tuple[str, ...],
     n_bootstrap: int = DEFAULT_BOOTSTRAP,
     rng: int | np.random.Generator = 0,
+    missed: np.ndarray | None = None,
+    ranges_m: np.ndarray | None = None,
+    range_bins_m: tuple[float, ...] | None = None,
 ) -> Estimate:
     """Count (true class, predicted label) pairs and bootstrap the row-normalized matrix.
 
     Args:
-        true: (n,) true-class indices (TRUE_CLASSES order); every class must occur.
-        features: per detection, what ``rule`` reads: label indices (a), (n, 3) scores (b) or
-            objectness (c).
+        true: (n,) true-class indices (TRUE_CLASSES order); every class must occur among the
+            detected rows (and, with bins, in every bin).
+        features: per row, what ``rule`` reads: label indices (a), (n, 3) scores (b) or
+            objectness (c); ignored on missed rows.
         rule: how a detection's label is obtained.
         labels: the label set of the result.
         n_bootstrap: resamples for the 95% intervals (0: none).
         rng: seed or generator of the bootstrap; the default makes the result deterministic.
+        missed: (n,) True for ground-truth objects the detector did not find (rule (a)).
+        ranges_m: (n,) distances in metres, binned by ``range_bins_m`` (both or neither).
+        range_bins_m: range-bin edges from 0 (``navsim.perception.model.bin_edges_problem``).
 
     Returns:
-        The counts, the intervals and a description of the rule as applied.
+        The counts, the intervals, the binned counts and detection probabilities where asked
+        for, and a description of the rule as applied.
     """
-    true = np.asarray(true, dtype=np.int64)
+    true_all = np.asarray(true, dtype=np.int64)
+    missed = np.zeros(true_all.size, dtype=bool) if missed is None else np.asarray(missed)
+    if (ranges_m is None) != (range_bins_m is None):
+        raise ValueError("ranges_m and range_bins_m go together")
+    true, features = true_all[~missed], np.asarray(features)[~missed]
     n_labels = len(labels)
     predicted, offset = _fit_predict(rule, true, features)
     counts = _count(true, predicted, n_labels)
     rule_text, recall = _describe(rule, offset, counts)
     intervals, bootstrap = None, ""
+    rng_arg, rng = rng, as_generator(rng)
     if n_bootstrap > 0:
-        rng_arg, rng = rng, as_generator(rng)
         by_class = [np.flatnonzero(true == c) for c in range(len(TRUE_CLASSES))]
         shares = np.empty((n_bootstrap, len(TRUE_CLASSES), n_labels))
         refit = isinstance(rule, NoveltyRecall)
@@ -226,24 +297,134 @@ def estimate(
                     [rng.multinomial(row.sum(), row / row.sum()) for row in counts]
                 )
             shares[b] = counts_b / counts_b.sum(axis=1, keepdims=True)
-        intervals = np.stack(
-            [np.percentile(shares, 2.5, axis=0), np.percentile(shares, 97.5, axis=0)], axis=-1
-        )
+        intervals = _percentiles(shares)
         seed = f", seed {rng_arg}" if isinstance(rng_arg, int) else ""
         bootstrap = (
             f"95% percentile intervals from {n_bootstrap} bootstrap resamples of the rows within "
             f"each true class{seed}" + ("; the offset refitted in each" if refit else "")
         )
+    bins_all = None
+    if range_bins_m is not None:
+        bins_all = range_bins(range_bins_m, np.asarray(ranges_m, dtype=float))
+    binned = {}
+    if bins_all is not None:
+        binned = _binned(
+            rule, true, features, predicted, bins_all[~missed], len(range_bins_m) - 1,
+            n_labels, n_bootstrap, rng,
+        )  # fmt: skip
+        rule_text += f"; range bins {list(range_bins_m)} m"
+    detection = {}
+    if missed.any():
+        bins = np.zeros(true_all.size, dtype=np.int64) if bins_all is None else bins_all
+        n_bins = 1 if range_bins_m is None else len(range_bins_m) - 1
+        detection = _detection(true_all, missed, bins, n_bins, n_bootstrap, rng)
+        per = " and range bin" if range_bins_m is not None else ""
+        rule_text += (
+            f"; P(detected) per true class{per} = detected / all rows, "
+            f"{int(missed.sum())} rows labelled {MISSED!r}"
+        )
+        if n_bootstrap > 0:
+            bootstrap += "; detection intervals from binomial resamples"
     return Estimate(
         labels=labels,
         counts=counts,
         intervals=intervals,
         rule=rule_text,
-        rows_used=int(true.size),
+        rows_used=int(true_all.size),
         offset=None if math.isnan(offset) else offset,
         novelty_recall=recall,
         bootstrap=bootstrap,
+        range_bins_m=None if range_bins_m is None else tuple(float(e) for e in range_bins_m),
+        missed=int(missed.sum()),
+        **binned,
+        **detection,
     )
+
+
+def range_bins(edges: Sequence[float], ranges_m: np.ndarray) -> np.ndarray:
+    """Per distance, its bin among ``edges`` (as ``navsim.perception.model.range_bin``)."""
+    edges = np.asarray(edges, dtype=float)
+    return np.clip(np.searchsorted(edges, ranges_m, side="right") - 1, 0, edges.size - 2)
+
+
+def _percentiles(samples: np.ndarray) -> np.ndarray:
+    """(..., 2) the 2.5 and 97.5 percentiles over the first axis."""
+    return np.stack(
+        [np.percentile(samples, 2.5, axis=0), np.percentile(samples, 97.5, axis=0)], axis=-1
+    )
+
+
+def _binned(
+    rule: Rule,
+    true: np.ndarray,
+    features: np.ndarray,
+    predicted: np.ndarray,
+    bins: np.ndarray,
+    n_bins: int,
+    n_labels: int,
+    n_bootstrap: int,
+    rng: np.random.Generator,
+) -> dict:
+    """Counts per range bin of the detected rows, and their bootstrap intervals.
+
+    Resamples stay within each (true class, bin) stratum, so every binned row keeps its
+    total; rule (b) refits its offset on each whole resample, as the pooled bootstrap does.
+    """
+
+    def per_bin(true_b, pred_b, bins_b):
+        return np.stack(
+            [_count(true_b[bins_b == k], pred_b[bins_b == k], n_labels) for k in range(n_bins)]
+        )
+
+    counts = per_bin(true, predicted, bins)
+    out = {"range_counts": counts}
+    if n_bootstrap == 0:
+        return out
+    shares = np.empty((n_bootstrap, *counts.shape))
+    if isinstance(rule, NoveltyRecall):
+        strata = [
+            np.flatnonzero((true == c) & (bins == k))
+            for k in range(n_bins)
+            for c in range(len(TRUE_CLASSES))
+        ]
+        for b in range(n_bootstrap):
+            index = np.concatenate([rows[rng.integers(0, rows.size, rows.size)] for rows in strata])
+            pred_b, _ = _fit_predict(rule, true[index], features[index])
+            counts_b = per_bin(true[index], pred_b, bins[index])
+            shares[b] = counts_b / counts_b.sum(axis=2, keepdims=True)
+    else:
+        totals = counts.sum(axis=2)
+        for b in range(n_bootstrap):
+            for k in range(n_bins):
+                for c in range(len(TRUE_CLASSES)):
+                    row = counts[k, c]
+                    shares[b, k, c] = (
+                        rng.multinomial(totals[k, c], row / totals[k, c]) / totals[k, c]
+                    )
+    out["range_intervals"] = _percentiles(shares)
+    return out
+
+
+def _detection(
+    true: np.ndarray,
+    missed: np.ndarray,
+    bins: np.ndarray,
+    n_bins: int,
+    n_bootstrap: int,
+    rng: np.random.Generator,
+) -> dict:
+    """Detected / all rows per true class and bin, and binomial bootstrap intervals."""
+    shape = (len(TRUE_CLASSES), n_bins)
+    objects = np.zeros(shape, dtype=np.int64)
+    detected = np.zeros(shape, dtype=np.int64)
+    np.add.at(objects, (true, bins), 1)
+    np.add.at(detected, (true[~missed], bins[~missed]), 1)
+    probability = detected / objects
+    out = {"detection": probability, "objects": objects}
+    if n_bootstrap > 0:
+        draws = rng.binomial(objects, probability, size=(n_bootstrap, *shape)) / objects
+        out["detection_intervals"] = _percentiles(draws)
+    return out
 
 
 def _describe(rule: Rule, offset: float, counts: np.ndarray) -> tuple[str, float | None]:
@@ -263,15 +444,26 @@ def _describe(rule: Rule, offset: float, counts: np.ndarray) -> tuple[str, float
 
 
 def read_detections(
-    path: str | Path, rule: Rule, *, true_column: str = "true"
-) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+    path: str | Path,
+    rule: Rule,
+    *,
+    true_column: str = "true",
+    range_column: str | None = None,
+    range_bins_m: Sequence[float] | None = None,
+) -> DetectionTable:
     """Read a detection table for ``rule``: true classes, the rule's features and the labels.
+
+    Under rule (a) a predicted label ``missed`` marks a ground-truth object the detector did
+    not find. With ``range_column`` (and its ``range_bins_m``), every row needs a distance in
+    [0, last edge] metres, and every true class needs a detection in every bin.
 
     Raises:
         DetectionTableError: naming the file, and each bad row by number and line (up to
             ``MAX_ROW_ERRORS`` of them, then a count of the rest).
     """
     label = str(path)
+    if (range_column is None) != (range_bins_m is None):
+        raise ValueError("range_column and range_bins_m go together")
     try:
         text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
@@ -284,6 +476,8 @@ def read_detections(
         needed = [true_column, *rule.columns]
     else:
         needed = [true_column, rule.column]
+    if range_column is not None:
+        needed.append(range_column)
     missing = [c for c in needed if c not in header]
     if missing:
         raise DetectionTableError(
@@ -294,14 +488,16 @@ def read_detections(
             ]
         )
     where = {c: header.index(c) for c in needed}
+    reach = None if range_bins_m is None else float(range_bins_m[-1])
     errors: list[str] = []
     bad_rows = 0
     true: list[int] = []
     values: list = []
+    ranges: list[float] = []
     for row_number, cells in enumerate(reader, start=1):
         if not any(cell.strip() for cell in cells):
             continue
-        problems = _row_problems(cells, where, rule, true_column, header)
+        problems = _row_problems(cells, where, rule, true_column, header, range_column, reach)
         if problems:
             bad_rows += 1
             if len(errors) < MAX_ROW_ERRORS:
@@ -310,6 +506,8 @@ def read_detections(
                 )
             continue
         true.append(TRUE_CLASSES.index(cells[where[true_column]].strip().lower()))
+        if range_column is not None:
+            ranges.append(float(cells[where[range_column]]))
         if isinstance(rule, NoveltyRecall):
             values.append([float(cells[where[c]]) for c in rule.columns])
         elif isinstance(rule, ObjectnessThreshold):
@@ -322,25 +520,61 @@ def read_detections(
         raise DetectionTableError(errors)
     true_array = np.array(true, dtype=np.int64)
     labels = THREE_WAY_LABELS if not isinstance(rule, ObjectnessThreshold) else TWO_CLASS_LABELS
+    missed = np.zeros(true_array.size, dtype=bool)
     if isinstance(rule, PredictedLabels):
-        labels = _predicted_label_set(values, label, rule.column)
-        features = np.array([labels.index(v) for v in values], dtype=np.int64)
+        missed = np.array([v == MISSED for v in values], dtype=bool)
+        labels = _predicted_label_set([v for v in values if v != MISSED], label, rule.column)
+        features = np.array([-1 if v == MISSED else labels.index(v) for v in values], np.int64)
     else:
         features = np.array(values, dtype=float)
-    absent = [c for i, c in enumerate(TRUE_CLASSES) if not np.any(true_array == i)]
+    found = true_array[~missed]
+    absent = [c for i, c in enumerate(TRUE_CLASSES) if not np.any(found == i)]
     if absent:
         raise DetectionTableError(
             [
                 f"{label}: column {true_column!r}: no detections of true class {c!r} "
-                f"({true_array.size} rows), expected at least one per true class (id, ood, bg)"
+                f"({true_array.size} rows, {int(missed.sum())} missed), expected at least one "
+                "per true class (id, ood, bg)"
                 for c in absent
             ]
         )
-    return true_array, features, labels
+    ranges_m = None
+    if range_column is not None:
+        ranges_m = np.array(ranges, dtype=float)
+        bins = range_bins(range_bins_m, ranges_m)[~missed]
+        empty = [
+            (k, c)
+            for k in range(len(range_bins_m) - 1)
+            for i, c in enumerate(TRUE_CLASSES)
+            if not np.any((found == i) & (bins == k))
+        ]
+        if empty:
+            raise DetectionTableError(
+                [
+                    f"{label}: column {range_column!r}: no detections of true class {c!r} in "
+                    f"the bin [{range_bins_m[k]:g}, {range_bins_m[k + 1]:g}] m, expected at "
+                    "least one per true class and bin (wider --range-bins)"
+                    for k, c in empty
+                ]
+            )
+    return DetectionTable(
+        true=true_array,
+        features=features,
+        labels=labels,
+        missed=missed,
+        ranges_m=ranges_m,
+        range_bins_m=None if range_bins_m is None else tuple(float(e) for e in range_bins_m),
+    )
 
 
 def _row_problems(
-    cells: list[str], where: dict[str, int], rule: Rule, true_column: str, header: list[str]
+    cells: list[str],
+    where: dict[str, int],
+    rule: Rule,
+    true_column: str,
+    header: list[str],
+    range_column: str | None = None,
+    reach_m: float | None = None,
 ) -> list[str]:
     problems = []
     if len(cells) > len(header):
@@ -352,11 +586,21 @@ def _row_problems(
         elif column == true_column:
             if value.lower() not in TRUE_CLASSES:
                 problems.append(f"{column}: unknown label {value!r}, expected id, ood or bg")
+        elif column == range_column:
+            try:
+                distance = float(value)
+            except ValueError:
+                distance = math.nan
+            if not 0 <= distance <= reach_m:
+                problems.append(
+                    f"{column}: {value!r}, expected a distance in [0, {reach_m:g}] m "
+                    "(the span of --range-bins)"
+                )
         elif isinstance(rule, PredictedLabels):
-            if value.lower() not in THREE_WAY_LABELS + TWO_CLASS_LABELS:
+            if value.lower() not in THREE_WAY_LABELS + TWO_CLASS_LABELS + (MISSED,):
                 problems.append(
                     f"{column}: unknown label {value!r}, expected id, ood, bg (three-way) or "
-                    "object, none (two-class)"
+                    f"object, none (two-class), or {MISSED} (an object not detected)"
                 )
         else:
             try:
@@ -389,8 +633,13 @@ def to_model(
     sample: str = "fixed",
     prior: float = 1.0,
 ) -> PerceptionModel:
-    """The perception model of an estimate, under the paper's policy for its label set."""
+    """The perception model of an estimate, under the paper's policy for its label set.
+
+    Binned counts become range-binned matrices and missed rows a detection table, both over
+    the estimate's range bins.
+    """
     policy = THREE_WAY_POLICY_M if result.labels == THREE_WAY_LABELS else TWO_CLASS_POLICY_M
+    binned = result.range_counts is not None
     return PerceptionModel(
         name=name,
         labels=result.labels,
@@ -400,6 +649,11 @@ def to_model(
         counts=result.counts,
         sample=sample,
         prior=prior,
+        detection=result.detection,
+        detection_bins_m=result.range_bins_m if result.detection is not None else None,
+        range_matrices=result.range_matrices,
+        range_bins_m=result.range_bins_m if binned else None,
+        range_counts=result.range_counts,
     )
 
 

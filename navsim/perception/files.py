@@ -1029,7 +1029,10 @@ def _range_lines(model: PerceptionModel, intervals: np.ndarray | None, digits: i
     if model.range_counts is not None:
         lines += ["", "[counts_by_range]  # per true class, one row per range bin", edges]
         lines += per_class(model.range_counts, lambda row: [int(x) for x in row])
-        lines += ["", f"[rows_by_range]  # counts / row total per bin, rounded to {digits}"]
+        lines += [
+            "",
+            f"[rows_by_range]  # counts / row total per bin, rounded to {digits} decimals",
+        ]
         matrices = np.round(matrices, digits)
     else:
         lines += ["", "[rows_by_range]  # per true class, one row per range bin"]

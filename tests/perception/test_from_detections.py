@@ -203,7 +203,7 @@ def test_bad_rows_are_named_and_nothing_is_written(tmp_path, capsys):
         f"{table}: row 2 (line 3): true: unknown label 'cat', expected id, ood or bg",
         f"{table}: row 3 (line 4): predicted: missing value",
         f"{table}: row 4 (line 5): predicted: unknown label 'blob', expected id, ood, bg "
-        "(three-way) or object, none (two-class)",
+        "(three-way) or object, none (two-class), or missed (an object not detected)",
         f"{table}: row 5 (line 6): predicted: missing value",
     ]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv"]
@@ -271,3 +271,157 @@ def test_bad_options_are_usage_errors(tmp_path, capsys, args, message):
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["det.csv"]
+
+
+EDGES = (0.0, 10.0, 20.0, 30.0)
+P_DETECT = np.array([[0.95, 0.85, 0.70], [0.60, 0.45, 0.30], [0.90, 0.80, 0.50]])
+BY_RANGE = np.array(
+    [
+        [[0.9, 0.08, 0.02], [0.1, 0.85, 0.05], [0.05, 0.15, 0.8]],
+        [[0.7, 0.2, 0.1], [0.3, 0.6, 0.1], [0.1, 0.4, 0.5]],
+        [[0.4, 0.3, 0.3], [0.3, 0.3, 0.4], [0.2, 0.2, 0.6]],
+    ]
+)
+
+
+def ranged_table(path, n, seed=0, with_missed=True):
+    """n ground-truth objects per (true class, bin): detected with P_DETECT, labelled from
+    BY_RANGE, otherwise (with_missed) a 'missed' row."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for k in range(3):
+        for c, true_class in enumerate(CLASSES):
+            for _ in range(n):
+                distance = rng.uniform(EDGES[k], EDGES[k + 1])
+                if rng.random() < P_DETECT[c, k]:
+                    rows.append([true_class, CLASSES[rng.choice(3, p=BY_RANGE[k, c])], distance])
+                elif with_missed:
+                    rows.append([true_class, "missed", distance])
+    return write_csv(path, ["true", "predicted", "range_m"], rows)
+
+
+def test_range_bins_and_missed_rows_recover_the_binned_truth(tmp_path, capsys):
+    n = 3000
+    table = ranged_table(tmp_path / "det.csv", n, seed=2)
+    args = ("--range-column", "range_m", "--range-bins", "0,10,20,30", "--bootstrap", "200")
+    assert build(tmp_path, table, *args) == 0
+    assert "missed objects" in capsys.readouterr().out
+    loaded = read_model_file(tmp_path / "model.toml")
+    model = loaded.model
+    assert model.detection_bins_m == EDGES and model.range_bins_m == EDGES
+    sigma = np.sqrt(P_DETECT * (1 - P_DETECT) / n)
+    assert np.all(np.abs(model.detection - P_DETECT) <= 4 * sigma)
+    low, high = loaded.detection_intervals[..., 0], loaded.detection_intervals[..., 1]
+    assert np.sum((low <= P_DETECT) & (P_DETECT <= high)) >= 7
+    np.testing.assert_allclose(high - low, 2 * 1.96 * sigma, rtol=0.3)
+    detected = model.range_counts.sum(axis=2)  # (K, 3)
+    sigma_rows = np.sqrt(BY_RANGE * (1 - BY_RANGE) / detected[:, :, None])
+    assert np.all(np.abs(model.range_matrices - BY_RANGE) <= 4 * sigma_rows + 1e-12)
+    inside = (loaded.range_intervals[..., 0] <= BY_RANGE) & (
+        BY_RANGE <= loaded.range_intervals[..., 1]
+    )
+    assert inside.mean() >= 0.8
+    np.testing.assert_array_equal(model.counts, model.range_counts.sum(axis=0))
+    assert loaded.provenance["rows_used"] == 9 * n
+    assert "range bins [0.0, 10.0, 20.0, 30.0] m" in loaded.provenance["rule"]
+    assert "rows labelled 'missed'" in loaded.provenance["rule"]
+
+
+def test_the_pooled_counts_and_intervals_are_those_of_the_table_without_range_and_misses(tmp_path):
+    full = ranged_table(tmp_path / "full.csv", 300, seed=4)
+    plain = ranged_table(tmp_path / "plain.csv", 300, seed=4, with_missed=False)
+    binned = ("--range-column", "range_m", "--range-bins", "0,10,20,30", "--bootstrap", "100")
+    assert build(tmp_path, full, *binned, out="full.toml") == 0
+    assert build(tmp_path, plain, "--bootstrap", "100", out="plain.toml") == 0
+    a = read_model_file(tmp_path / "full.toml")
+    b = read_model_file(tmp_path / "plain.toml")
+    np.testing.assert_array_equal(a.model.counts, b.model.counts)
+    np.testing.assert_array_equal(a.intervals, b.intervals)
+    assert b.model.detection is None and b.model.range_matrices is None
+
+
+def test_missed_rows_without_a_range_column_give_one_probability_per_class(tmp_path):
+    rows = [["id", "id"]] * 9 + [["id", "missed"]] + [["ood", "ood"]] * 3 + [["ood", "missed"]]
+    rows += [["bg", "bg"]] * 5
+    table = write_csv(tmp_path / "d.csv", ["true", "predicted"], rows)
+    assert build(tmp_path, table, "--bootstrap", "50") == 0
+    loaded = read_model_file(tmp_path / "model.toml")
+    assert loaded.model.detection_bins_m is None
+    np.testing.assert_array_equal(loaded.model.detection, [[0.9], [0.75], [1.0]])
+    np.testing.assert_array_equal(loaded.model.counts.sum(axis=1), [9, 3, 5])
+    assert loaded.detection_intervals.shape == (3, 1, 2)
+
+
+def test_a_binned_model_flies(tmp_path):
+    from navsim.agents import Agent
+    from navsim.config import Scenario
+    from navsim.episode import run_episode
+
+    table = ranged_table(tmp_path / "det.csv", 200, seed=5)
+    binned = ("--range-column", "range_m", "--range-bins", "0,10,20,30", "--bootstrap", "0")
+    assert build(tmp_path, table, *binned) == 0
+    model = read_model_file(tmp_path / "model.toml").model
+    result = run_episode(Scenario(), Agent("binned", model), n_objects=30, seed=0)
+    assert result.labels_drawn > 0
+
+
+def test_novelty_recall_with_range_bins_refits_one_offset(tmp_path):
+    rng = np.random.default_rng(3)
+    table = scored_table(tmp_path / "scores.csv", 600)
+    rows = list(csv.reader(table.read_text().splitlines()))
+    rows[0].append("range_m")
+    for row in rows[1:]:
+        row.append(str(rng.uniform(0, 30)))
+    write_csv(table, rows[0], rows[1:])
+    args = ("--novelty-recall", "0.8", "--range-column", "range_m", "--range-bins", "0,15,30")
+    assert build(tmp_path, table, *args, "--bootstrap", "50") == 0
+    loaded = read_model_file(tmp_path / "model.toml")
+    ood = loaded.model.range_counts[:, 1].sum(axis=0)
+    assert ood[1] / ood.sum() == pytest.approx(0.8)  # one offset over every bin
+    assert loaded.range_intervals.shape == (2, 3, 3, 2)
+
+
+@pytest.mark.parametrize(
+    ("rows", "extra", "message"),
+    [
+        ([["id", "id", 5]], ("--range-column", "range_m"), "--range-column: expected --range-bins"),
+        ([["id", "id", 5]], ("--range-bins", "0,30"), "--range-bins: expected --range-column"),
+        ([["id", "id", 5]], ("--range-column", "range_m", "--range-bins", "0,30,20"), "increasing"),
+        ([["id", "id", 5]], ("--range-column", "range_m", "--range-bins", "5,30"), "expected 0"),
+        (
+            [["id", "id", 5]],
+            ("--range-column", "range_m", "--range-bins", "0,x"),
+            "edges in metres",
+        ),
+        (
+            [["id", "id", 5]],
+            ("--range-column", "range_m", "--range-bins", "0,30", "--sample", "dirichlet"),
+            "--sample: range-binned rows are fixed",
+        ),
+        (
+            [["id", "id", 35], ["ood", "ood", 5], ["bg", "bg", 5]],
+            ("--range-column", "range_m", "--range-bins", "0,30"),
+            "row 1 (line 2): range_m: '35', expected a distance in [0, 30] m",
+        ),
+        (
+            [["id", "id", 5], ["ood", "ood", 5], ["bg", "bg", 5], ["id", "id", 25]],
+            ("--range-column", "range_m", "--range-bins", "0,20,30"),
+            "no detections of true class 'ood' in the bin [20, 30] m",
+        ),
+        (
+            [["id", "id", 5], ["ood", "ood", 5], ["bg", "missed", 5]],
+            (),
+            "no detections of true class 'bg' (3 rows, 1 missed)",
+        ),
+    ],
+)
+def test_bad_range_and_missed_input_is_refused_by_name_and_writes_nothing(
+    tmp_path, capsys, rows, extra, message
+):
+    table = write_csv(tmp_path / "t.csv", ["true", "predicted", "range_m"], rows)
+    assert build(tmp_path, table, *extra) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert message in lines[0], lines
+    assert captured.out == ""
+    assert not (tmp_path / "model.toml").exists()
