@@ -4,16 +4,25 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from navsim.config import PerceptionConfig
 from navsim.perception.library import UnknownModelError, resolve_model
 from navsim.perception.model import PerceptionModel
 
 
 @dataclass(frozen=True)
 class Agent:
-    """An agent of a study: its name keys its random streams, its model sets what it sees."""
+    """An agent of a study: its name keys its random streams, its model sets what it sees.
+
+    Attributes:
+        name: keys the agent's random streams.
+        model: the perception model and label policy.
+        perception: the agent's own sensor (field of view, occlusion, ...) where a scenario
+            gives it one; None: the scenario's ``[perception]``.
+    """
 
     name: str
     model: PerceptionModel
+    perception: PerceptionConfig | None = None
 
 
 def resolve_agent(name: str) -> Agent:

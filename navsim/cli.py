@@ -83,7 +83,8 @@ def _run(args: argparse.Namespace) -> int:
         agent = scenario_agents.get(args.agent) or resolve_agent(args.agent)
     except ValueError as exc:
         raise UsageError(f"navsim run: --agent: {exc}") from None
-    problem = range_coverage_problem(agent.model, scenario.perception.range_m)
+    sensor = scenario.perception if agent.perception is None else agent.perception
+    problem = range_coverage_problem(agent.model, sensor.range_m)
     if problem is not None:
         raise UsageError(f"navsim run: --agent: {problem}")
     checker, world = None, None

@@ -137,10 +137,9 @@ def run_episode(
     physics = Physics(world, drone)
     physics.reset(start)
     matrix = episode_matrix(agent.model, episode_rng(seed, n_objects, agent.name))
-    sampler = LabelSampler(
-        world, matrix, scenario.perception, seed=seed, agent=agent.name, model=agent.model
-    )
-    heading = Heading(goal - start, scenario.perception.heading_min_speed_mps)
+    sensor = scenario.perception if agent.perception is None else agent.perception
+    sampler = LabelSampler(world, matrix, sensor, seed=seed, agent=agent.name, model=agent.model)
+    heading = Heading(goal - start, sensor.heading_min_speed_mps)
     grid = VoxelGrid(scenario.world.size_m, planner_cfg.cell_m)
     occupancy = Occupancy(grid, world.centres_m)
     label_clearance = agent.model.clearance_array

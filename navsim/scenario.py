@@ -37,6 +37,7 @@ from navsim.config import (
     ScoringConfig,
     WorldConfig,
 )
+from navsim.perception.files import ModelFileError, parse_detection_table
 from navsim.perception.library import is_path, resolve_model
 from navsim.perception.model import range_coverage_problem
 
@@ -54,6 +55,8 @@ SECTIONS: dict[str, type] = {
 }
 TOP_LEVEL = {"name", "description", "sweep", "agents", *SECTIONS}
 SWEEP_KEYS = {"objects", "seeds", "baseline"}
+AGENT_KEYS = ("model", "perception", "detection")
+"""Keys of an agent given as a table: its model, and optionally its own sensor."""
 
 
 class ScenarioError(ValueError):
@@ -155,19 +158,10 @@ def load_scenario(path: str | Path) -> ScenarioFile:
     if not isinstance(agent_table, dict) or not agent_table:
         fail("agents", "expected a table of agent name = perception model (name or path)")
     agents = {}
-    for agent_name, ref in agent_table.items():
-        if not isinstance(ref, str) or not ref:
-            fail(f"agents.{agent_name}", f"expected a model name or path, got {ref!r}")
-        if is_path(ref) and not Path(ref).is_absolute():
-            ref = str(path.parent / ref)
-        try:
-            agents[agent_name] = Agent(name=agent_name, model=resolve_model(ref))
-        except ValueError as exc:
-            first = str(exc).splitlines()[0]
-            fail(f"agents.{agent_name}", first)
-        problem = range_coverage_problem(agents[agent_name].model, scenario.perception.range_m)
-        if problem is not None:
-            fail(f"agents.{agent_name}", problem)
+    for agent_name, entry in agent_table.items():
+        agents[agent_name] = _agent(
+            path, agent_name, entry, data.get("perception", {}), scenario.perception, fail
+        )
     baseline = sweep.get("baseline", "oracle" if "oracle" in agents else None)
     if baseline is not None and baseline not in agents:
         fail(
@@ -183,6 +177,65 @@ def load_scenario(path: str | Path) -> ScenarioFile:
         seeds=int(seeds),
         baseline=baseline,
     )
+
+
+def _agent(
+    path: Path,
+    name: str,
+    entry: object,
+    perception: dict,
+    scenario_sensor: PerceptionConfig,
+    fail,
+) -> Agent:
+    """One ``[agents]`` entry: a model reference, or a table with the agent's own sensor.
+
+    The table form is ``{ model = REF, perception = {...}, detection = {...} }``: ``perception``
+    overrides fields of the scenario's [perception] for this agent only, and ``detection``
+    replaces the model's [detection] table (same format). Both are optional.
+    """
+    field = f"agents.{name}"
+    overrides: dict = {}
+    if isinstance(entry, dict):
+        for key in entry:
+            if key not in AGENT_KEYS:
+                fail(f"{field}.{key}", f"unknown key (expected one of {', '.join(AGENT_KEYS)})")
+        overrides, entry = entry, entry.get("model")
+        field_of_model = f"{field}.model"
+    else:
+        field_of_model = field
+    if not isinstance(entry, str) or not entry:
+        fail(field_of_model, f"expected a model name or path, got {entry!r}")
+    ref = entry
+    if is_path(ref) and not Path(ref).is_absolute():
+        ref = str(path.parent / ref)
+    try:
+        model = resolve_model(ref)
+    except ValueError as exc:
+        fail(field_of_model, str(exc).splitlines()[0])
+    if "detection" in overrides:
+        try:
+            detection, edges = parse_detection_table(
+                overrides["detection"], label=str(path), prefix=f"{field}."
+            )
+        except ModelFileError as exc:
+            raise ScenarioError(exc.messages[0]) from None
+        model = replace(model, detection=detection, detection_bins_m=edges)
+    sensor = None
+    if "perception" in overrides:
+        table = overrides["perception"]
+        if not isinstance(table, dict):
+            fail(f"{field}.perception", "expected a table of [perception] fields")
+        prefix = f"{field}.perception"
+
+        def fail_here(where: str, problem: str) -> typing.NoReturn:
+            fail(prefix + where.removeprefix("perception"), problem)
+
+        sensor = _build(PerceptionConfig, {**perception, **table}, "perception", fail_here)
+    agent = Agent(name=name, model=model, perception=sensor)
+    problem = range_coverage_problem(model, (sensor or scenario_sensor).range_m)
+    if problem is not None:
+        fail(field, problem)
+    return agent
 
 
 def with_overrides(
@@ -338,4 +391,6 @@ def _model_identity(agent: Agent) -> dict:
     if model.range_matrices is not None:
         identity["range_matrices"] = model.range_matrices.tolist()
         identity["range_bins_m"] = model.range_bins_m
+    if agent.perception is not None:
+        identity["perception"] = _plain(agent.perception)
     return identity

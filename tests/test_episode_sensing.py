@@ -135,3 +135,17 @@ def test_a_model_whose_bins_stop_short_of_the_range_is_one_line_exit_2(tmp_path,
     (line,) = captured.err.splitlines()
     assert line.startswith("navsim run: --agent: model 'short-bins': [detection] range_bins_m")
     assert "below the sensing range" in line
+
+
+def test_an_agents_own_sensor_flies_as_the_scenarios_would():
+    agent = Agent("noisy", three_way("noisy", NOISY))
+    own = Agent("noisy", agent.model, perception=PerceptionConfig(fov_deg=90.0, occlusion=True))
+    by_scenario = run_episode(sensing(fov_deg=90.0, occlusion=True), agent, n_objects=60, seed=2)
+    by_agent = run_episode(Scenario(), own, n_objects=60, seed=2)
+    paper = run_episode(Scenario(), agent, n_objects=60, seed=2)
+    timing = ("planner_s", "wall_s")
+
+    def record(result):
+        return {k: v for k, v in result.to_dict().items() if k not in timing}
+
+    assert record(by_agent) == record(by_scenario) != record(paper)

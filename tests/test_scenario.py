@@ -2,6 +2,7 @@ import dataclasses
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from navsim.cli import main
@@ -47,6 +48,11 @@ MALFORMED = {
     "bad_occlusion_not_bool": ("perception.occlusion", "expected true or false, got 'yes'"),
     "bad_heading_speed": ("perception.heading_min_speed_mps", ">= 0.001 m/s, got 0.0"),
     "bad_bins_short_of_range": ("agents.short", "end at 20 m, below the sensing range"),
+    "bad_agent_perception": ("agents.narrow.perception.fov_deg", "(0, 360] degrees, got 0.0"),
+    "bad_agent_perception_key": ("agents.narrow.perception.fov", "unknown key"),
+    "bad_agent_detection": ("agents.weak.detection.ood", "1.5, expected a probability"),
+    "bad_agent_key": ("agents.narrow.sensor", "unknown key"),
+    "bad_agent_no_model": ("agents.narrow.model", "expected a model name or path, got None"),
 }
 
 
@@ -230,3 +236,32 @@ def test_a_models_detection_table_enters_the_hash(tmp_path):
         scenario.write_text(f'name = "s"\n[agents]\nm0 = "{folder}/yolov8-aot-m0.toml"\n')
         hashes.append(load_scenario(scenario).content_hash)
     assert hashes[0] != hashes[1]
+
+
+def test_an_agent_table_gives_that_agent_its_own_sensor_over_the_scenarios(tmp_path):
+    path = tmp_path / "own.toml"
+    path.write_text(
+        'name = "s"\n[perception]\nrange_m = 25.0\n[agents]\noracle = "oracle"\n'
+        '[agents.narrow]\nmodel = "oracle"\nperception = { fov_deg = 90.0 }\n'
+        "detection = { range_bins_m = [0, 10, 25], id = [1.0, 0.8], ood = [0.5, 0.3], "
+        "bg = [1.0, 1.0] }\n"
+    )
+    spec = load_scenario(path)
+    plain, narrow = spec.agents["oracle"], spec.agents["narrow"]
+    assert plain.perception is None and plain.model.detection is None
+    assert narrow.perception.fov_deg == 90.0 and narrow.perception.range_m == 25.0
+    assert narrow.model.name == "oracle" and narrow.model.detection_bins_m == (0.0, 10.0, 25.0)
+    np.testing.assert_array_equal(narrow.model.matrix, plain.model.matrix)
+    wide = path.read_text().replace("fov_deg = 90.0", "fov_deg = 360.0")
+    path.write_text(wide)
+    assert load_scenario(path).content_hash != spec.content_hash
+
+
+def test_an_agents_range_bins_must_cover_its_own_sensing_range(tmp_path):
+    path = tmp_path / "short.toml"
+    path.write_text(
+        '[agents]\nfar = { model = "oracle", perception = { range_m = 40.0 }, '
+        "detection = { range_bins_m = [0, 30], id = [0.9], ood = [0.5], bg = [1.0] } }\n"
+    )
+    with pytest.raises(ScenarioError, match=r"agents\.far: .*perception\.range_m = 40 m"):
+        load_scenario(path)

@@ -214,16 +214,40 @@ def parse_model_text(text: str, *, path: Path, label: str | None = None) -> Mode
     return _Validator(label, path).validate(data)
 
 
+def parse_detection_table(
+    table: object, *, label: str, prefix: str = ""
+) -> tuple[np.ndarray, tuple[float, ...] | None]:
+    """Validate a [detection] table found outside a model file (a scenario's agent entry).
+
+    Args:
+        table: the parsed table, as in a model file's [detection].
+        label: how messages name the file.
+        prefix: prepended to the field names, e.g. ``"agents.m0."``.
+
+    Returns:
+        (3, K) detection probabilities and the bin edges (None: K = 1).
+
+    Raises:
+        ModelFileError: one line per problem, ``LABEL: PREFIXdetection.FIELD: ...``.
+    """
+    validator = _Validator(label, Path(label), prefix)
+    detection, edges, _ = validator._detection({"detection": table})
+    if validator.errors:
+        raise ModelFileError(validator.errors)
+    return detection, edges
+
+
 class _Validator:
     """Walks one parsed file, collecting one message per problem."""
 
-    def __init__(self, label: str, path: Path) -> None:
+    def __init__(self, label: str, path: Path, prefix: str = "") -> None:
         self.label = label
         self.path = path
+        self.prefix = prefix
         self.errors: list[str] = []
 
     def fail(self, field_name: str, message: str) -> None:
-        self.errors.append(f"{self.label}: {field_name}: {message}")
+        self.errors.append(f"{self.label}: {self.prefix}{field_name}: {message}")
 
     def validate(self, data: dict) -> ModelFile:
         for key in data:
