@@ -149,3 +149,17 @@ def test_an_agents_own_sensor_flies_as_the_scenarios_would():
         return {k: v for k, v in result.to_dict().items() if k not in timing}
 
     assert record(by_agent) == record(by_scenario) != record(paper)
+
+
+def test_the_sensing_study_runs(tmp_path, capsys):
+    import pandas as pd
+
+    from navsim.scenario import SCENARIO_DIR
+
+    out = tmp_path / "out"
+    argv = ["sweep", str(SCENARIO_DIR / "sensing.toml"), "--objects", "30", "--seeds", "1"]
+    assert main([*argv, "--jobs", "1", "--no-progress", "--no-figures", "--out", str(out)]) == 0
+    capsys.readouterr()
+    table = pd.read_csv(out / "episodes.csv")
+    assert len(table) == 15 and set(table["status"]) == {"ok"}
+    assert set(table["model"]) == {"oracle", "yolov8-aot-m0", "yolov8-aot-m1"}
