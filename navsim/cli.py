@@ -73,6 +73,7 @@ def _run(args: argparse.Namespace) -> int:
     from navsim.agents import resolve_agent
     from navsim.config import Scenario
     from navsim.episode import Trace, run_episode
+    from navsim.perception.model import range_coverage_problem
 
     scenario, scenario_agents = Scenario(), {}
     if args.scenario:
@@ -87,6 +88,10 @@ def _run(args: argparse.Namespace) -> int:
         agent = scenario_agents.get(args.agent) or resolve_agent(args.agent)
     except ValueError as exc:
         raise UsageError(f"navsim run: --agent: {exc}") from None
+    sensor = scenario.perception if agent.perception is None else agent.perception
+    problem = range_coverage_problem(agent.model, sensor.range_m)
+    if problem is not None:
+        raise UsageError(f"navsim run: --agent: {problem}")
     checker, world = None, None
     if args.check_plans:
         from navsim.planner.check import EpisodePlanChecker, OmplMissingError

@@ -28,6 +28,7 @@ from navsim.dynamics import CONTACT_MARGIN_M, PathTracker, braking_clears
 from navsim.geometry import segment_clearance, segment_deepening
 from navsim.perception.model import episode_matrix
 from navsim.perception.sampler import UNSEEN, LabelSampler
+from navsim.perception.sight import Heading
 from navsim.physics import Physics
 from navsim.planner.grid import Occupancy, VoxelGrid, belief_radii
 from navsim.planner.plan import Plan, plan_path
@@ -49,8 +50,10 @@ class Trace:
     """Per-control-step record of an episode, for pictures and debugging.
 
     ``steps`` holds, at the start of every control step: time, position, velocity, the
-    commanded acceleration, the believed label of every object (-1: unseen) and the index of
-    the plan being flown (-1: none, hovering). ``plans`` holds every plan made.
+    commanded acceleration, the believed label of every object (-1: unseen), the index of
+    the plan being flown (-1: none, hovering), and the objects whose label was drawn
+    (``drawn``) or that were due and in sight but not detected (``missed``) at that step.
+    ``plans`` holds every plan made.
     """
 
     world: dict = field(default_factory=dict)
@@ -138,6 +141,8 @@ def _trace_step(t, position, velocity, accel, sampler: LabelSampler, plan: int) 
         "a": accel.tolist(),
         "labels": sampler.labels.tolist(),
         "plan": plan,
+        "drawn": sampler.drawn.tolist(),
+        "missed": sampler.missed.tolist(),
     }
 
 
@@ -180,7 +185,9 @@ def run_episode(
     physics = Physics(world, drone)
     physics.reset(start)
     matrix = episode_matrix(agent.model, episode_rng(seed, n_objects, agent.name))
-    sampler = LabelSampler(world, matrix, scenario.perception, seed=seed, agent=agent.name)
+    sensor = scenario.perception if agent.perception is None else agent.perception
+    sampler = LabelSampler(world, matrix, sensor, seed=seed, agent=agent.name, model=agent.model)
+    heading = Heading(goal - start, sensor.heading_min_speed_mps)
     grid = VoxelGrid(scenario.world.size_m, planner_cfg.cell_m)
     occupancy = Occupancy(grid, world.centres_m)
     # believed standoff per label, from the surface to the drone's centre (NaN: traversable)
@@ -219,7 +226,7 @@ def run_episode(
         position, velocity = physics.position_m, physics.velocity_mps
 
         # perceive, then update the belief: occupancy, bodies, what the scorer knows
-        changed = sampler.perceive(position)
+        changed = sampler.perceive(position, heading.update(velocity))
         if changed.size:
             labels = sampler.labels[changed]
             seen = labels != UNSEEN

@@ -32,6 +32,7 @@ from pathlib import Path
 
 from navsim.agents import Agent
 from navsim.config import (
+    HASH_OMIT_AT_DEFAULT,
     DroneConfig,
     PerceptionConfig,
     PlannerConfig,
@@ -39,7 +40,9 @@ from navsim.config import (
     ScoringConfig,
     WorldConfig,
 )
+from navsim.perception.files import ModelFileError, parse_detection_table
 from navsim.perception.library import is_path, resolve_model
+from navsim.perception.model import range_coverage_problem
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 """The shipped scenarios (the repository's ``scenarios/``)."""
@@ -55,6 +58,8 @@ SECTIONS: dict[str, type] = {
 }
 TOP_LEVEL = {"name", "description", "sweep", "agents", *SECTIONS}
 SWEEP_KEYS = {"objects", "seeds", "baseline", "compare_to", "compare_pairs"}
+AGENT_KEYS = ("model", "perception", "detection")
+"""Keys of an agent given as a table: its model, and optionally its own sensor."""
 
 
 class ScenarioError(ValueError):
@@ -161,16 +166,10 @@ def load_scenario(path: str | Path) -> ScenarioFile:
     if not isinstance(agent_table, dict) or not agent_table:
         fail("agents", "expected a table of agent name = perception model (name or path)")
     agents = {}
-    for agent_name, ref in agent_table.items():
-        if not isinstance(ref, str) or not ref:
-            fail(f"agents.{agent_name}", f"expected a model name or path, got {ref!r}")
-        if is_path(ref) and not Path(ref).is_absolute():
-            ref = str(path.parent / ref)
-        try:
-            agents[agent_name] = Agent(name=agent_name, model=resolve_model(ref))
-        except ValueError as exc:
-            first = str(exc).splitlines()[0]
-            fail(f"agents.{agent_name}", first)
+    for agent_name, entry in agent_table.items():
+        agents[agent_name] = _agent(
+            path, agent_name, entry, data.get("perception", {}), scenario.perception, fail
+        )
     baseline = sweep.get("baseline", "oracle" if "oracle" in agents else None)
     if baseline is not None and baseline not in agents:
         fail(
@@ -219,6 +218,65 @@ def _references(
         ):
             fail("sweep.compare_pairs", f"expected {shape} ({', '.join(agents)}), got {pair!r}")
     return tuple(compare_to), tuple((a, b) for a, b in pairs)
+
+
+def _agent(
+    path: Path,
+    name: str,
+    entry: object,
+    perception: dict,
+    scenario_sensor: PerceptionConfig,
+    fail,
+) -> Agent:
+    """One ``[agents]`` entry: a model reference, or a table with the agent's own sensor.
+
+    The table form is ``{ model = REF, perception = {...}, detection = {...} }``: ``perception``
+    overrides fields of the scenario's [perception] for this agent only, and ``detection``
+    replaces the model's [detection] table (same format). Both are optional.
+    """
+    field = f"agents.{name}"
+    overrides: dict = {}
+    if isinstance(entry, dict):
+        for key in entry:
+            if key not in AGENT_KEYS:
+                fail(f"{field}.{key}", f"unknown key (expected one of {', '.join(AGENT_KEYS)})")
+        overrides, entry = entry, entry.get("model")
+        field_of_model = f"{field}.model"
+    else:
+        field_of_model = field
+    if not isinstance(entry, str) or not entry:
+        fail(field_of_model, f"expected a model name or path, got {entry!r}")
+    ref = entry
+    if is_path(ref) and not Path(ref).is_absolute():
+        ref = str(path.parent / ref)
+    try:
+        model = resolve_model(ref)
+    except ValueError as exc:
+        fail(field_of_model, str(exc).splitlines()[0])
+    if "detection" in overrides:
+        try:
+            detection, edges = parse_detection_table(
+                overrides["detection"], label=str(path), prefix=f"{field}."
+            )
+        except ModelFileError as exc:
+            raise ScenarioError(exc.messages[0]) from None
+        model = replace(model, detection=detection, detection_bins_m=edges)
+    sensor = None
+    if "perception" in overrides:
+        table = overrides["perception"]
+        if not isinstance(table, dict):
+            fail(f"{field}.perception", "expected a table of [perception] fields")
+        prefix = f"{field}.perception"
+
+        def fail_here(where: str, problem: str) -> typing.NoReturn:
+            fail(prefix + where.removeprefix("perception"), problem)
+
+        sensor = _build(PerceptionConfig, {**perception, **table}, "perception", fail_here)
+    agent = Agent(name=name, model=model, perception=sensor)
+    problem = range_coverage_problem(model, (sensor or scenario_sensor).range_m)
+    if problem is not None:
+        fail(field, problem)
+    return agent
 
 
 def with_overrides(
@@ -340,16 +398,27 @@ def _field_of(message: str, section: str | None = None) -> str:
 
 
 def _plain(obj: object) -> object:
+    """Nested plain data of a config; opt-in fields at their default are left out.
+
+    Such a field (``HASH_OMIT_AT_DEFAULT``) at its default simulates exactly what the code did
+    before the field existed, so leaving it out keeps the content hash, and the stores keyed
+    by it, of every scenario that does not use it.
+    """
     if is_dataclass(obj):
-        return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj)}
+        return {
+            f.name: _plain(getattr(obj, f.name))
+            for f in fields(obj)
+            if not (f.metadata.get(HASH_OMIT_AT_DEFAULT) and getattr(obj, f.name) == f.default)
+        }
     if isinstance(obj, tuple | list):
         return [_plain(v) for v in obj]
     return obj
 
 
 def _model_identity(agent: Agent) -> dict:
+    """What of a model decides its episodes; the opt-in sensing tables only where present."""
     model = agent.model
-    return {
+    identity = {
         "labels": list(model.labels),
         "matrix": model.matrix.tolist(),
         "counts": None if model.counts is None else model.counts.tolist(),
@@ -357,3 +426,12 @@ def _model_identity(agent: Agent) -> dict:
         "sample": getattr(model, "sample", "fixed"),
         "prior": getattr(model, "prior", None),
     }
+    if model.detection is not None:
+        identity["detection"] = model.detection.tolist()
+        identity["detection_bins_m"] = model.detection_bins_m
+    if model.range_matrices is not None:
+        identity["range_matrices"] = model.range_matrices.tolist()
+        identity["range_bins_m"] = model.range_bins_m
+    if agent.perception is not None:
+        identity["perception"] = _plain(agent.perception)
+    return identity
