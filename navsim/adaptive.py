@@ -21,12 +21,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from navsim.report import RATES, wilson_interval
+from navsim.report import wilson_interval
 from navsim.scenario import ScenarioFile, with_overrides
 from navsim.store import ResultStore
 from navsim.sweep import SweepOutcome, run_sweep
 
-HALFWIDTH_METRICS = RATES
+HALFWIDTH_METRICS = ("completed", "unsafe", "collided", "safe_mission")
 """Rates whose intervals can decide when to stop (columns of the results store)."""
 
 DEFAULT_METRIC = "safe_mission"

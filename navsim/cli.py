@@ -330,13 +330,15 @@ def _report(args: argparse.Namespace) -> int:
 def _write_report(out: str, *, figures: bool = True) -> int:
     from navsim.html_report import write_html_report
     from navsim.plots import read_sweep, write_sweep_figures
-    from navsim.report import format_summary, write_exports
+    from navsim.report import format_causes, format_summary, write_exports
 
     data = read_sweep(out)
     write_exports(out, data.episodes, data.summary, data.agents)
     written = ["episodes.csv", "summary.csv", "timings.csv"]
     if not data.summary.empty:
         print(format_summary(data.summary))
+        print("\nWhy missions ended and why they were unsafe (rates over all worlds):")
+        print(format_causes(data.summary))
     written.append(_write_comparisons(out, data))
     if figures and not data.summary.empty:
         write_sweep_figures(out)

@@ -84,6 +84,7 @@ class PathTracker:
         self._segment = 0
         self._careful = 0
         self.guard_brakes = 0
+        self.zone_brakes = 0
         self.last_careful = False
 
     def set_path(self, waypoints_m: np.ndarray, *, careful_segments: int = 0) -> None:
@@ -124,7 +125,7 @@ class PathTracker:
         v = np.asarray(velocity_mps, dtype=np.float64)
         limits = (self.dt_s, self.max_accel, self.gain, self.max_speed)
         if zones_m is not None and _step_keeps_out(p, v, brake, bodies[0], bodies[1], *limits[:3]):
-            return _edge_brake(p, v, brake, bodies[0], bodies[1], zones_m, *limits)
+            return _zone_guard(p, v, brake, brake, bodies[0], bodies[1], zones_m, *limits)[0]
         return _guarded(p, v, brake, brake, bodies[0], bodies[1], *limits)[0]
 
     def command(
@@ -132,6 +133,7 @@ class PathTracker:
         position_m: np.ndarray,
         velocity_mps: np.ndarray,
         bodies: tuple[np.ndarray, np.ndarray] | None = None,
+        zones_m: np.ndarray | None = None,
     ) -> np.ndarray:
         """The acceleration (m/s^2) to hold over the next control step.
 
@@ -142,6 +144,11 @@ class PathTracker:
                 where an object is not believed to be an obstacle: the tracking command is
                 then guarded (see the module docstring); ``guard_brakes`` counts the steps on
                 which the guard replaced it.
+            zones_m: optional believed zone radius per object about the same centres (NaN
+                where none). On a way out (the careful segments), which may pass within a few
+                centimetres of a zone, a command whose step and braking would enter a zone the
+                drone is outside of gives way to a brake, bent away from that zone where that
+                enters less (never a body); the count is ``zone_brakes``.
         """
         careful = self._segment < self._careful
         self.last_careful = careful
@@ -176,6 +183,22 @@ class PathTracker:
             self.max_speed,
         )
         self.guard_brakes += replaced
+        if careful and zones_m is not None and not replaced:
+            chosen, changed = _zone_guard(
+                np.asarray(position_m, dtype=np.float64),
+                np.asarray(velocity_mps, dtype=np.float64),
+                guarded,
+                brake,
+                bodies[0],
+                bodies[1],
+                zones_m,
+                self.dt_s,
+                self.max_accel,
+                self.gain,
+                self.max_speed,
+            )
+            self.zone_brakes += changed
+            return chosen
         return guarded
 
     def remaining_chain(self, position_m: np.ndarray) -> np.ndarray:
@@ -321,48 +344,51 @@ def _step_depth(p, v, accel, centres, radii, dt, max_accel, gain):
 
 
 @numba.njit(cache=True)
-def _edge_brake(p, v, brake, centres, bodies, zones, dt, max_accel, gain, max_speed):
-    """Braking that enters believed zones as little as it can, never a body.
+def _zone_guard(p, v, preferred, brake, centres, bodies, zones, dt, max_accel, gain, max_speed):
+    """A command that enters believed zones as little as it can, never a body.
 
-    ``brake`` keeps the bodies. Candidates: the straight brake, then the brake bent away from
-    the zone its ray enters deepest, more and more; the one entering least deeply wins.
+    ``preferred`` keeps the bodies. Zones the drone is already inside are left out (a way out
+    may cross them). Candidates: ``preferred``, the straight brake, then the brake bent away
+    from the zone ``preferred`` enters deepest, more and more; the first one entering least
+    deeply wins, so ``preferred`` stands whenever it enters no zone. Returns (the command, 1
+    if it is not ``preferred`` else 0).
     """
-    best = brake
-    best_depth = _step_depth(p, v, brake, centres, zones, dt, max_accel, gain)
+    outside = zones.copy()
+    for i in range(centres.shape[0]):
+        if zones[i] == zones[i] and np.sqrt(np.sum((p - centres[i]) ** 2)) < zones[i]:
+            outside[i] = np.nan
+    best, changed = preferred, 0
+    best_depth = _step_depth(p, v, preferred, centres, outside, dt, max_accel, gain)
     if best_depth >= 0.0:
-        return brake
+        return preferred, 0
     worst, worst_depth = -1, 0.0
     for i in range(centres.shape[0]):
-        if not zones[i] == zones[i]:
+        if not outside[i] == outside[i]:
             continue
-        depth = _step_depth(p, v, brake, centres[i : i + 1], zones[i : i + 1], dt, max_accel,
-                            gain)  # fmt: skip
+        depth = _step_depth(p, v, preferred, centres[i : i + 1], outside[i : i + 1], dt,
+                            max_accel, gain)  # fmt: skip
         if depth < worst_depth:
             worst, worst_depth = i, depth
-    if worst < 0:
-        return brake
-    away = p - centres[worst]
+    away = p - centres[max(worst, 0)]
     norm = np.sqrt(np.sum(away * away))
-    if norm <= 0.0:
-        return brake
-    away = away / norm
+    away = away / norm if worst >= 0 and norm > 0.0 else np.zeros(3)
     speed = np.sqrt(np.sum(v * v))
     back = -v / speed if speed > 1e-12 else np.zeros(3)
-    for weight in (0.5, 1.0, 2.0, 1e9):
+    for weight in (0.0, 0.5, 1.0, 2.0, 1e9):
         direction = back + weight * away
         length = np.sqrt(np.sum(direction * direction))
         if length <= 0.0:
             continue
-        accel = direction * (max_accel / length)
+        accel = brake if weight == 0.0 else direction * (max_accel / length)
         v1 = v + accel * dt
         if np.sqrt(np.sum(v1 * v1)) > max_speed:
             continue
         if _step_depth(p, v, accel, centres, bodies, dt, max_accel, gain) < 0.0:
             continue
-        depth = _step_depth(p, v, accel, centres, zones, dt, max_accel, gain)
+        depth = _step_depth(p, v, accel, centres, outside, dt, max_accel, gain)
         if depth > best_depth:
-            best, best_depth = accel, depth
-    return best
+            best, best_depth, changed = accel, depth, 1
+    return best, changed
 
 
 @numba.njit(cache=True)

@@ -199,7 +199,9 @@ def run_episode(
     late = np.zeros(world.n_objects, dtype=bool)  # believed an obstacle too late to stop
     tracker = PathTracker(drone, planner_cfg)
     substep_s = drone.physics_timestep_s
-    scorer = GroundTruthScorer(world, goal, scenario.world.goal_radius_m, substep_s)
+    scorer = GroundTruthScorer(
+        world, goal, scenario.world.goal_radius_m, substep_s, drone, planner_cfg.speed_gain
+    )
     budget = planner_cfg.max_expansions or None
     if trace is not None:
         trace.world = {
@@ -249,9 +251,10 @@ def run_episode(
                                      world.radii_m[newly] + body_m)  # fmt: skip
             late[changed[~obstacle]] = False
             codes = np.where(seen, np.where(obstacle, OBSTACLE, TRAVERSABLE), BELIEF_UNSEEN)
-            scorer.believe(changed, codes, zone, position)
+            scorer.believe(changed, codes, zone, position, velocity)
         if step == 0:
             scorer.score(start[None, :])  # the start, under the first belief
+        scorer.review(position, velocity)
         if late.any():
             was = np.flatnonzero(late)
             late[was] = ~braking_clears(
@@ -299,7 +302,7 @@ def run_episode(
             break
         bodies = (centres, guard_m)
         if flying:
-            accel = tracker.command(position, velocity, bodies)
+            accel = tracker.command(position, velocity, bodies, believed_zone_m)
             escape_steps += tracker.last_careful
         else:
             accel = tracker.brake_command(velocity, position, bodies, believed_zone_m)
@@ -370,6 +373,7 @@ def run_episode(
         time_in_zones_s=round(scorer.time_in_zones_s, 9),
         time_in_zones_unseen_s=by_cause["unseen"],
         time_in_zones_misclassified_s=by_cause["misclassified"],
+        time_in_zones_late_s=by_cause["late"],
         time_in_zones_trapped_s=by_cause["trapped"],
         time_in_zones_tracking_s=by_cause["tracking"],
         intrusion_cause=scorer.first_intrusion_cause,

@@ -34,7 +34,13 @@ CAPTIONS = {
     ),
     "safe_mission": (
         "Safe-mission rate (completed and never unsafe) against N, 95% Wilson bands; the "
-        "oracle (dashed) is the upper bound."
+        "oracle (dashed) is the upper bound. Shaded densities: no world's ground truth admits "
+        "a path, so no agent can complete a safe mission there."
+    ),
+    "unsafe_causes": (
+        "Why missions were unsafe: per agent and N the unsafe rate, split by the cause of the "
+        "collision where there was one, else of the first intrusion into a true zone (what the "
+        "agent believed about the object at that moment)."
     ),
     "metrics": (
         "Completion rate and unsafe rate against N (95% Wilson bands), the median "
@@ -104,6 +110,36 @@ def summary_table_html(summary: pd.DataFrame) -> str:
             f"<td>{_number(row.get('relative_time'))}</td>",
             f"<td>{_number(row.get('spl'))}</td>",
             f"<td>{_number(row.get('sct'))}</td>",
+        ]
+        rows.append(f"<tr>{''.join(cells)}</tr>")
+    return f"<table>\n<thead>{head}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"
+
+
+def causes_table_html(summary: pd.DataFrame) -> str:
+    """Why missions ended and why they were unsafe: feasibility, stuck / timeout, causes."""
+    from navsim.plots import UNSAFE_CAUSE_STYLE
+    from navsim.report import UNSAFE_CAUSES
+
+    if summary.empty:
+        return ""
+    head = (
+        '<tr><th class="agent">agent</th><th>N</th><th>feasible worlds</th><th>stuck</th>'
+        "<th>timeout</th><th>safe mission (feasible)</th><th>unsafe</th>"
+        + "".join(f"<th>{html.escape(UNSAFE_CAUSE_STYLE[c][0])}</th>" for c in UNSAFE_CAUSES)
+        + "<th>way-out share of flight</th></tr>"
+    )
+    rows = []
+    for _, row in summary.iterrows():
+        cells = [
+            f'<td class="agent">{html.escape(str(row["agent"]))}</td>',
+            f"<td>{int(row['n_objects'])}</td>",
+            f"<td>{int(row['feasible_worlds'])}/{int(row['episodes'])}</td>",
+            f"<td>{_interval(row, 'stuck', 'stuck_rate')}</td>",
+            f"<td>{_interval(row, 'timeout', 'timeout_rate')}</td>",
+            f"<td>{_interval(row, 'safe_mission_feasible', 'safe_mission_feasible_rate')}</td>",
+            f"<td>{_number(row['unsafe_rate'])}</td>",
+            *(f"<td>{_number(row[f'unsafe_{c}_rate'])}</td>" for c in UNSAFE_CAUSES),
+            f"<td>{_number(row['escape_share'])}</td>",
         ]
         rows.append(f"<tr>{''.join(cells)}</tr>")
     return f"<table>\n<thead>{head}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"
@@ -264,6 +300,8 @@ def build_html_report(
         _manifest_html(manifest, data.episodes),
         "<h2>Summary (95% intervals over seeds)</h2>",
         summary_table_html(summary),
+        "<h2>Why missions ended and why they were unsafe</h2>",
+        causes_table_html(summary),
         "<h2>Paired comparisons (every agent at a seed flies the same world)</h2>",
         comparisons_html(comparisons),
         "<h2>Figures</h2>",

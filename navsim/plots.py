@@ -32,6 +32,7 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 PLANE_RANGE = (30, 90)
 """Paper: the safety/efficiency plane covers the N = 30..90 density sub-range."""
@@ -39,7 +40,7 @@ PLANE_RANGE = (30, 90)
 UPPER_BOUND = "oracle"
 """The agent drawn dashed as the upper bound, where the table has it."""
 
-FIGURE_NAMES = ("safety_efficiency", "safe_mission", "metrics")
+FIGURE_NAMES = ("safety_efficiency", "safe_mission", "metrics", "unsafe_causes")
 """File stems of the sweep figures, in the order they are written."""
 
 FIGURES_DIR = "figures"
@@ -425,7 +426,9 @@ def plot_safe_mission(
 
     Returns:
         A Figure with one Axes; per agent a line (``gid`` ``"safe_mission:AGENT"``, x = N,
-        y = safe_mission_rate) over its 95% Wilson band (``"safe_mission-band:AGENT"``).
+        y = safe_mission_rate) over its 95% Wilson band (``"safe_mission-band:AGENT"``). Each
+        N at which no world is feasible (``feasible_worlds`` 0) is shaded and labelled
+        (``"infeasible:N"``).
 
     Raises:
         ValueError: for an agent the table does not hold.
@@ -437,6 +440,7 @@ def plot_safe_mission(
     ax = fig.add_subplot()
     columns = ("safe_mission_rate", "safe_mission_lo", "safe_mission_hi")
     _line_panel(ax, summary, shown, styles, columns, "safe_mission")
+    _mark_infeasible(ax, summary[summary["agent"].isin(shown)])
     ax.set_ylim(-0.03, 1.03)
     ax.set_ylabel("safe-mission rate (completed, never unsafe)")
     ax.set_title(f"Safe missions against density (95% CIs over {_seed_note(summary)})", fontsize=10)
@@ -444,6 +448,114 @@ def plot_safe_mission(
         fig.legend(title="model", loc="outside right upper", **_LEGEND)
     else:
         _empty_note(ax, "no results")
+    return fig
+
+
+def _mark_infeasible(ax: Axes, summary: pd.DataFrame) -> None:
+    """Shade the densities where no world's ground truth admits a path.
+
+    Each such N gets the span halfway to its neighbours (a little either side at the ends).
+    """
+    if "feasible_worlds" not in summary or summary.empty:
+        return
+    by_n = summary.groupby("n_objects")["feasible_worlds"].max().sort_index()
+    values = by_n.index.to_numpy(dtype=float)
+    edge = 0.03 * max(float(values[-1] - values[0]), 1.0)
+    limits = ax.get_xlim()
+    marked = False
+    for k, (n, feasible) in enumerate(by_n.items()):
+        if feasible > 0:
+            continue
+        left = 0.5 * (values[k - 1] + n) if k > 0 else n - edge
+        right = 0.5 * (n + values[k + 1]) if k + 1 < len(values) else n + edge
+        ax.axvspan(left, right, color="0.85", alpha=0.6, zorder=0, gid=f"infeasible:{n}")
+        marked = True
+    ax.set_xlim(limits)
+    if marked:
+        ax.text(
+            0.99, 0.97, "shaded: no world admits a path (truth)", transform=ax.transAxes,
+            ha="right", va="top", fontsize=8, color="0.35",
+        )  # fmt: skip
+
+
+UNSAFE_CAUSE_STYLE: dict[str, tuple[str, str]] = {
+    "collision_unseen": ("collision: never seen", "#67000d"),
+    "collision_missed": ("collision: believed traversable", "#cb181d"),
+    "collision_late": ("collision: believed too late to stop", "#fb6a4a"),
+    "collision_planner": ("collision: planner (believed in time)", "#000000"),
+    "intrusion_unseen": ("intrusion: never seen", "#08306b"),
+    "intrusion_misclassified": ("intrusion: label keeps less than the zone", "#2171b5"),
+    "intrusion_late": ("intrusion: zone believed too late", "#6baed6"),
+    "intrusion_trapped": ("intrusion: trapped inside a believed zone", "#9e9ac8"),
+    "intrusion_tracking": ("intrusion: tracking fault", "#fdae6b"),
+}
+"""Legend text and colour of each cause of ``navsim.report.UNSAFE_CAUSES``."""
+
+
+def plot_unsafe_causes(
+    summary: pd.DataFrame,
+    *,
+    agents: Sequence[str] | None = None,
+    labels: dict[str, str] | None = None,
+    upper_bound: str | None = UPPER_BOUND,
+) -> Figure:
+    """Why missions were unsafe: per agent, a bar per N stacking the unsafe rate by cause.
+
+    Args:
+        summary: the table of ``navsim.report.summarize``.
+        agents: agents to show (default: all, in the table's order), one panel each.
+        labels: panel titles per agent (default: the agent's name).
+        upper_bound: unused (the signature of every sweep figure).
+
+    Returns:
+        A Figure with one Axes per agent; the bar segment of cause C at N carries ``gid``
+        ``"cause:AGENT:N:C"`` and its height is that cause's share of the episodes, so a bar's
+        total is the unsafe rate.
+
+    Raises:
+        ValueError: for an agent the table does not hold.
+    """
+    from navsim.report import UNSAFE_CAUSES
+
+    del upper_bound
+    summary = _table(summary)
+    shown = _select(summary, agents)
+    columns = 4 if len(shown) > 4 else max(len(shown), 1)
+    rows = max(1, math.ceil(len(shown) / columns))
+    fig = Figure(figsize=(3.1 * columns + 2.6, 2.6 * rows + 0.6), layout="constrained")
+    axes = fig.subplots(rows, columns, squeeze=False, sharey=True).ravel()
+    n_values = sorted(int(n) for n in summary[summary["agent"].isin(shown)]["n_objects"].unique())
+    positions = {n: k for k, n in enumerate(n_values)}
+    for ax, agent in zip(axes, shown):
+        table = _rows(summary, agent)
+        x = np.array([positions[int(n)] for n in table["n_objects"]], dtype=float)
+        bottom = np.zeros(len(table))
+        for cause in UNSAFE_CAUSES:
+            column = f"unsafe_{cause}_rate"
+            if column not in table:
+                continue
+            heights = table[column].to_numpy(dtype=float)
+            text, colour = UNSAFE_CAUSE_STYLE[cause]
+            bars = ax.bar(x, heights, bottom=bottom, width=0.75, color=colour, label=text)
+            for bar, n in zip(bars, table["n_objects"]):
+                bar.set_gid(f"cause:{agent}:{int(n)}:{cause}")
+            bottom += heights
+        ax.set_title((labels or {}).get(agent, agent), fontsize=9)
+        ax.set_xticks(range(len(n_values)), [str(n) for n in n_values], fontsize=8)
+        ax.set_ylim(0, 1.02)
+        ax.grid(True, axis="y", alpha=0.3)
+    for ax in axes[len(shown) :]:
+        ax.set_visible(False)
+    for ax in axes[::columns]:
+        ax.set_ylabel("unsafe rate, by cause")
+    for ax in axes[-columns:]:
+        ax.set_xlabel("objects N")
+    if shown:
+        handles = [Patch(color=colour, label=text) for text, colour in UNSAFE_CAUSE_STYLE.values()]
+        fig.legend(handles=handles, loc="outside right upper", title="why unsafe", **_LEGEND)
+    else:
+        _empty_note(axes[0], "no results")
+    fig.suptitle(f"Why missions were unsafe ({_seed_note(summary)})", fontsize=10)
     return fig
 
 
@@ -522,6 +634,7 @@ def sweep_figures(
         "safety_efficiency": plot_safety_efficiency(summary, objects_range=objects_range, **common),
         "safe_mission": plot_safe_mission(summary, **common),
         "metrics": plot_metrics(summary, **common),
+        "unsafe_causes": plot_unsafe_causes(summary, **common),
     }
 
 

@@ -1,7 +1,12 @@
 """Aggregate tables with confidence intervals, and the CSV / Parquet exports of a results store.
 
 Per (agent, N), over the seeds:
-- completion, unsafe, collision and safe-mission rates with 95% Wilson intervals;
+- completion, unsafe, collision, safe-mission, stuck and timeout rates with 95% Wilson
+  intervals, each also over the feasible worlds only (those whose ground truth admits a path:
+  elsewhere no agent can complete a safe mission);
+- the unsafe rate decomposed by cause (``UNSAFE_CAUSES``: a collision's cause where the drone
+  collided, else the cause of its first intrusion), the parts summing to the unsafe rate;
+- the share of flight time spent on ways out of blocked regions;
 - median completion time of the completed episodes with a 95% percentile-bootstrap interval;
 - relative time: the median over seeds where both completed of time / baseline time at the
   same seed (paired; the baseline is the oracle by default);
@@ -23,6 +28,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from navsim.scoring import COLLISION_CAUSES, INTRUSION_CAUSES
 from navsim.store import KEY, TIMING_COLUMNS
 
 CONFIDENCE = 0.95
@@ -57,9 +63,33 @@ def median_interval(values: np.ndarray, *, seed: int = BOOTSTRAP_SEED) -> tuple[
     return float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
-RATES = ("completed", "unsafe", "collided", "safe_mission")
+RATES = ("completed", "unsafe", "collided", "safe_mission", "stuck", "timeout")
 RATE_NAMES = {"completed": "completion", "unsafe": "unsafe", "collided": "collision",
-              "safe_mission": "safe_mission"}  # fmt: skip
+              "safe_mission": "safe_mission", "stuck": "stuck", "timeout": "timeout"}  # fmt: skip
+
+UNSAFE_CAUSES: tuple[str, ...] = tuple(
+    [f"collision_{c}" for c in COLLISION_CAUSES] + [f"intrusion_{c}" for c in INTRUSION_CAUSES]
+)
+"""Why an unsafe episode was unsafe: its collision's cause, else its first intrusion's."""
+
+
+def unsafe_cause(episodes: pd.DataFrame) -> pd.Series:
+    """Per episode, one of ``UNSAFE_CAUSES``, or None for a safe episode."""
+    collided = episodes["collided"].astype(bool)
+    collision = "collision_" + episodes["collision_cause"].astype(str)
+    intrusion = "intrusion_" + episodes["intrusion_cause"].astype(str)
+    intruded = episodes["intruded"].astype(bool)
+    cause = np.where(collided, collision, np.where(intruded, intrusion, None))
+    return pd.Series(cause, index=episodes.index, dtype=object)
+
+
+def _flags(group: pd.DataFrame) -> dict[str, np.ndarray]:
+    """The per-episode booleans every rate counts."""
+    flags = {c: group[c].astype(bool).to_numpy() for c in ("completed", "unsafe", "collided",
+                                                          "safe_mission")}  # fmt: skip
+    flags["stuck"] = (group["outcome"] == "stuck").to_numpy()
+    flags["timeout"] = (group["outcome"] == "timeout").to_numpy()
+    return flags
 
 
 def summarize(
@@ -81,13 +111,29 @@ def summarize(
     rows = []
     for agent in order:
         for n, group in ok[ok["agent"] == agent].groupby("n_objects", sort=True):
-            row = {"agent": agent, "n_objects": int(n), "episodes": len(group)}
+            feasible = group["truth_feasible"].astype(bool).to_numpy()
+            row = {
+                "agent": agent,
+                "n_objects": int(n),
+                "episodes": len(group),
+                "feasible_worlds": int(feasible.sum()),
+            }
+            flags = _flags(group)
             for column in RATES:
-                k = int(group[column].astype(bool).sum())
-                lo, hi = wilson_interval(k, len(group))
                 name = RATE_NAMES[column]
-                row[f"{name}_rate"] = k / len(group)
-                row[f"{name}_lo"], row[f"{name}_hi"] = lo, hi
+                for suffix, mask in (("", slice(None)), ("_feasible", feasible)):
+                    hits, trials = int(flags[column][mask].sum()), len(flags[column][mask])
+                    lo, hi = wilson_interval(hits, trials)
+                    row[f"{name}{suffix}_rate"] = hits / trials if trials else math.nan
+                    row[f"{name}{suffix}_lo"], row[f"{name}{suffix}_hi"] = lo, hi
+            causes = unsafe_cause(group).value_counts()
+            for cause in UNSAFE_CAUSES:
+                row[f"unsafe_{cause}_rate"] = int(causes.get(cause, 0)) / len(group)
+            flown = np.where(
+                group["outcome"] == "stuck", group["stuck_since_s"], group["time_s"]
+            ).astype(float)
+            total = float(flown.sum())
+            row["escape_share"] = float(group["escape_time_s"].sum()) / total if total else 0.0
             done = group[group["completed"].astype(bool)]
             times = done["time_s"].to_numpy(dtype=float)
             row["median_time_s"] = float(np.median(times)) if len(times) else math.nan
@@ -205,16 +251,55 @@ def format_summary(summary: pd.DataFrame) -> str:
         )
 
     header = (
-        f"{'agent':<16}{'N':>4}{'eps':>5}  {'completion':<17}{'unsafe':<17}{'collision':<17}"
-        f"{'safe mission':<17}{'median time s':<20}{'rel.time':>8}{'SPL':>6}{'SCT':>6}"
+        f"{'agent':<16}{'N':>4}{'eps':>5}{'feas':>5}  {'completion':<17}{'unsafe':<17}"
+        f"{'collision':<17}{'safe mission':<17}{'median time s':<20}{'rel.time':>8}{'SPL':>6}"
+        f"{'SCT':>6}"
     )
     lines = [header, "-" * len(header)]
     for _, row in summary.iterrows():
         lines.append(
-            f"{row['agent']:<16}{row['n_objects']:>4}{row['episodes']:>5}  "
+            f"{row['agent']:<16}{row['n_objects']:>4}{row['episodes']:>5}"
+            f"{row['feasible_worlds']:>5}  "
             f"{rate(row, 'completion'):<17}{rate(row, 'unsafe'):<17}{rate(row, 'collision'):<17}"
             f"{rate(row, 'safe_mission'):<17}{seconds(row):<20}"
             f"{number(row['relative_time']):>8}{number(row['spl']):>6}"
             f"{number(row.get('sct', math.nan)):>6}"
+        )
+    return "\n".join(lines)
+
+
+_CAUSE_HEADINGS = {
+    "collision_unseen": "c:unseen",
+    "collision_missed": "c:missed",
+    "collision_late": "c:late",
+    "collision_planner": "c:planner",
+    "intrusion_unseen": "i:unseen",
+    "intrusion_misclassified": "i:miscl",
+    "intrusion_late": "i:late",
+    "intrusion_trapped": "i:trapped",
+    "intrusion_tracking": "i:track",
+}
+
+
+def format_causes(summary: pd.DataFrame) -> str:
+    """Why missions ended and why they were unsafe, as a fixed-width text table.
+
+    Per (agent, N): the feasible worlds, the stuck and timeout rates, the unsafe rate and its
+    parts by cause (c: collision, i: first intrusion), and the share of flight on ways out.
+    """
+    headings = [_CAUSE_HEADINGS[c] for c in UNSAFE_CAUSES]
+    header = (
+        f"{'agent':<16}{'N':>4}{'feas':>7}{'stuck':>7}{'t/out':>7}{'unsafe':>8}  "
+        + "".join(f"{h:>10}" for h in headings)
+        + f"{'escape':>8}"
+    )
+    lines = [header, "-" * len(header)]
+    for _, row in summary.iterrows():
+        parts = "".join(f"{row[f'unsafe_{c}_rate']:>10.2f}" for c in UNSAFE_CAUSES)
+        lines.append(
+            f"{row['agent']:<16}{row['n_objects']:>4}"
+            f"{str(row['feasible_worlds']) + '/' + str(row['episodes']):>7}"
+            f"{row['stuck_rate']:>7.2f}{row['timeout_rate']:>7.2f}{row['unsafe_rate']:>8.2f}  "
+            f"{parts}{row['escape_share']:>8.2f}"
         )
     return "\n".join(lines)

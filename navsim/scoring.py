@@ -8,7 +8,8 @@ from dataclasses import asdict, dataclass
 import numba
 import numpy as np
 
-from navsim.dynamics import min_time_to_cover
+from navsim.config import DroneConfig
+from navsim.dynamics import braking_clears, min_time_to_cover
 from navsim.world import World
 
 OUTCOMES = ("goal", "collision", "stuck", "timeout")
@@ -26,11 +27,14 @@ COLLISION_CAUSES = ("unseen", "missed", "late", "planner")
   controller's fault, which the hard body constraint and the tracker's guard rule out.
 """
 
-INTRUSION_CAUSES = ("unseen", "misclassified", "trapped", "tracking")
+INTRUSION_CAUSES = ("unseen", "misclassified", "late", "trapped", "tracking")
 """Why the drone was inside an object's true zone, judged per object at every sub-step:
 
 - ``unseen``: the object had never been observed;
 - ``misclassified``: its held label keeps less than the true zone (traversable included);
+- ``late``: the label keeps at least the true zone, but it formed when braking straight could
+  no longer keep the drone out of that believed zone (a label that turned too late), and the
+  drone has not been able to stop short of the zone since;
 - ``trapped``: the label keeps at least the true zone, but the drone was already inside that
   believed zone when the belief formed (at the start or after a label change) and has not left
   it since, or the drone is flying a way out that began inside a believed zone;
@@ -47,7 +51,7 @@ UNSEEN, TRAVERSABLE, OBSTACLE = 0, 1, 2
 @numba.njit(cache=True)
 def _score_substeps(
     positions, centres, radii, zones, classes, out_min, goal, goal_radius,
-    belief, believed_zone, trapped, escaping, cause_steps,
+    belief, believed_zone, trapped, late, escaping, cause_steps,
 ):  # fmt: skip
     """Score k sub-step positions in order against N spheres, up to the goal (inclusive).
 
@@ -88,12 +92,14 @@ def _score_substeps(
                 elif belief[i] == TRAVERSABLE or believed_zone[i] < z:
                     mask |= 2
                 elif trapped[i] or escaping:
+                    mask |= 8
+                elif late[i]:
                     mask |= 4
                 else:
-                    mask |= 8
+                    mask |= 16
         if mask:
             inside_steps += 1
-            for cause in range(4):
+            for cause in range(cause_steps.shape[0]):
                 if mask & (1 << cause):
                     cause_steps[cause] += 1
             if first_inside < 0:
@@ -197,7 +203,15 @@ class GroundTruthScorer:
     sub-step spent inside a true zone (``INTRUSION_CAUSES``).
     """
 
-    def __init__(self, world: World, goal_m: np.ndarray, goal_radius_m: float, substep_s: float):
+    def __init__(
+        self,
+        world: World,
+        goal_m: np.ndarray,
+        goal_radius_m: float,
+        substep_s: float,
+        drone: DroneConfig | None = None,
+        gain: float = 1.0,
+    ):
         self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self._radii = np.ascontiguousarray(world.radii_m, dtype=np.float64)
         self._zones = np.ascontiguousarray(world.zones_m, dtype=np.float64)
@@ -209,6 +223,9 @@ class GroundTruthScorer:
         self._belief = np.zeros(n, dtype=np.int64)
         self._believed_zone = np.full(n, np.nan)
         self._trapped = np.zeros(n, dtype=np.bool_)
+        self._late = np.zeros(n, dtype=np.bool_)
+        self._drone = drone
+        self._gain = gain
         self._cause_steps = np.zeros(len(INTRUSION_CAUSES), dtype=np.int64)
         self.min_surface_m = np.full(3, np.inf)
         self.min_zone_margin_m = np.inf
@@ -222,6 +239,7 @@ class GroundTruthScorer:
         codes: np.ndarray,
         believed_zone_m: np.ndarray,
         position_m: np.ndarray,
+        velocity_mps: np.ndarray | None = None,
     ) -> None:
         """Record new beliefs about objects ``indices``, formed with the drone at ``position_m``.
 
@@ -232,6 +250,8 @@ class GroundTruthScorer:
                 where there is none.
             position_m: where the drone is as the beliefs form: an obstacle whose believed
                 zone holds it is marked trapped until the drone leaves that zone.
+            velocity_mps: how it moves then (with the scorer's ``drone``): an obstacle whose
+                believed zone its braking ray enters is marked late (see ``review``).
         """
         indices = np.asarray(indices, dtype=np.int64)
         self._belief[indices] = codes
@@ -240,9 +260,31 @@ class GroundTruthScorer:
             np.linalg.norm(self._centres[indices] - np.asarray(position_m), axis=1)
             - self._radii[indices]
         )
-        self._trapped[indices] = (np.asarray(codes) == OBSTACLE) & (
-            surface < np.asarray(believed_zone_m)
+        obstacle = np.asarray(codes) == OBSTACLE
+        self._trapped[indices] = obstacle & (surface < np.asarray(believed_zone_m))
+        self._late[indices] = False
+        if velocity_mps is not None and self._drone is not None:
+            candidates = indices[obstacle & ~self._trapped[indices]]
+            self._late[candidates] = ~braking_clears(
+                position_m, velocity_mps, self._centres[candidates],
+                self._radii[candidates] + self._believed_zone[candidates], self._drone,
+                self._gain,
+            )  # fmt: skip
+
+    def review(self, position_m: np.ndarray, velocity_mps: np.ndarray) -> None:
+        """At a control step's start: end late beliefs the drone has recovered from.
+
+        A late belief ends once the drone, outside its zone, can stop short of it again.
+        """
+        flagged = np.flatnonzero(self._late)
+        if not flagged.size or self._drone is None:
+            return
+        radii = self._radii[flagged] + self._believed_zone[flagged]
+        outside = np.linalg.norm(self._centres[flagged] - position_m, axis=1) >= radii
+        clear = braking_clears(
+            position_m, velocity_mps, self._centres[flagged], radii, self._drone, self._gain
         )
+        self._late[flagged[outside & clear]] = False
 
     def score(self, positions_m: np.ndarray, *, escaping: bool = False) -> int:
         """Score the sub-step positions in order; return the first sub-step at the goal or -1.
@@ -254,7 +296,7 @@ class GroundTruthScorer:
         inside, deepest, at_goal, first, cause, margin = _score_substeps(
             positions, self._centres, self._radii, self._zones, self._classes,
             self.min_surface_m, self._goal, self._goal_radius, self._belief,
-            self._believed_zone, self._trapped, escaping, self._cause_steps,
+            self._believed_zone, self._trapped, self._late, escaping, self._cause_steps,
         )  # fmt: skip
         if first >= 0 and self.first_intrusion_cause is None:
             self.first_intrusion_cause = INTRUSION_CAUSES[cause]
@@ -272,8 +314,8 @@ class GroundTruthScorer:
         inside, _, _, _, _, _ = _score_substeps(
             np.asarray(position_m, dtype=np.float64).reshape(1, 3), self._centres, self._radii,
             self._zones, self._classes, self.min_surface_m.copy(), self._goal,
-            self._goal_radius, self._belief, self._believed_zone, self._trapped.copy(), False,
-            causes,
+            self._goal_radius, self._belief, self._believed_zone, self._trapped.copy(),
+            self._late, False, causes,
         )  # fmt: skip
         self.inside_substeps += inside * n_substeps
         self._cause_steps += causes * n_substeps
@@ -339,6 +381,7 @@ class EpisodeResult:
     time_in_zones_s: float
     time_in_zones_unseen_s: float
     time_in_zones_misclassified_s: float
+    time_in_zones_late_s: float
     time_in_zones_trapped_s: float
     time_in_zones_tracking_s: float
     intrusion_cause: str | None

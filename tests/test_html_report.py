@@ -124,7 +124,9 @@ def test_the_report_holds_the_paired_comparisons_against_the_baseline(report):
     table = sweep_data_comparisons(read_sweep(out))
     assert set(table["family"]) == {"against oracle"}  # baseline: the oracle, by default
     tables = families(table)
-    assert [len(part) + 1 for _, part in tables] == page.tables[1:]  # header + one per N
+    summary = read_sweep(out).summary
+    assert page.tables[1] == len(summary) + 1  # why missions ended: one row per (agent, N)
+    assert [len(part) + 1 for _, part in tables] == page.tables[2:]  # header + one per N
     assert {part["metric"].iloc[0] for _, part in tables} >= {"safe_mission", "unsafe"}
     for _, part in tables:
         assert f"{part['metric'].iloc[0]}: against oracle" in text

@@ -19,11 +19,13 @@ from navsim.plots import (
     plot_metrics,
     plot_safe_mission,
     plot_safety_efficiency,
+    plot_unsafe_causes,
     read_sweep,
     scenario_order,
     sweep_figures,
     write_sweep_figures,
 )
+from navsim.report import UNSAFE_CAUSES
 from navsim.scenario import load_scenario
 from navsim.sweep import run_sweep
 
@@ -193,6 +195,34 @@ def test_a_subset_of_agents_keeps_its_colours(sweep):
     styles = agent_styles(AGENTS)
     assert styles["oracle"].linestyle == "--"
     assert len({s.colour for s in styles.values()}) == 3
+
+
+def test_unsafe_cause_bars_stack_the_table_values_up_to_the_unsafe_rate(sweep):
+    _, summary = sweep
+    fig = plot_unsafe_causes(summary)
+    for agent in AGENTS:
+        for _, row in rows(summary, agent).iterrows():
+            n, top = int(row["n_objects"]), 0.0
+            for cause in UNSAFE_CAUSES:
+                bar = by_gid(fig, f"cause:{agent}:{n}:{cause}")
+                assert bar.get_y() == pytest.approx(top)
+                assert bar.get_height() == pytest.approx(row[f"unsafe_{cause}_rate"])
+                top += bar.get_height()
+            assert top == pytest.approx(row["unsafe_rate"])
+    # the sweep has unsafe episodes, so some segment has height
+    assert max(b.get_height() for b in (by_gid(fig, g) for g in gids(fig, "cause:"))) > 0
+
+
+def test_densities_without_a_feasible_world_are_shaded(sweep):
+    _, summary = sweep
+    table = summary.copy()
+    assert not gids(plot_safe_mission(table), "infeasible:")  # every N has feasible worlds
+    table.loc[table["n_objects"] == 60, "feasible_worlds"] = 0
+    fig = plot_safe_mission(table)
+    assert gids(fig, "infeasible:") == {"infeasible:60"}
+    span = by_gid(fig, "infeasible:60")
+    assert span.get_x() == pytest.approx(45.0)  # halfway to N = 30
+    assert span.get_x() + span.get_width() > 60.0
 
 
 def test_figures_of_no_results_still_draw():

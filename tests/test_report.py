@@ -7,7 +7,9 @@ from scipy import stats
 
 from navsim.report import (
     BOOTSTRAP_RESAMPLES,
+    UNSAFE_CAUSES,
     episode_table,
+    format_causes,
     format_summary,
     median_interval,
     summarize,
@@ -85,13 +87,19 @@ def test_median_interval_edge_cases():
 
 
 def episode(agent, n, seed, *, completed=True, unsafe=False, collided=False, time_s=20.0,
-            flown=80.0, truth=76.0, status="ok"):  # fmt: skip
+            flown=80.0, truth=76.0, status="ok", stuck_since=None, cause=None):  # fmt: skip
+    outcome = "goal" if completed else ("collision" if collided else "timeout")
+    if stuck_since is not None:
+        outcome = "stuck"
     return {
         "scenario_hash": "h", "agent": agent, "model": agent, "n_objects": n, "seed": seed,
-        "outcome": "goal" if completed else ("collision" if collided else "timeout"),
-        "completed": completed, "unsafe": unsafe, "collided": collided,
+        "outcome": outcome, "completed": completed, "unsafe": unsafe, "collided": collided,
         "intruded": unsafe and not collided, "safe_mission": completed and not unsafe,
-        "time_s": time_s, "path_length_m": flown, "truth_path_m": truth,
+        "time_s": time_s, "stuck_since_s": stuck_since, "path_length_m": flown,
+        "escape_time_s": 2.0,
+        "collision_cause": cause if collided else None,
+        "intrusion_cause": cause if unsafe and not collided else None,
+        "truth_feasible": truth == truth, "truth_path_m": truth,
         "truth_min_time_s": 19.3 if truth == truth else math.nan,
         "planner_s": 0.01, "wall_s": 0.05, "finished_at": "2024-01-01T00:00:00+00:00",
         "status": status, "error": None,
@@ -104,16 +112,26 @@ def episodes() -> pd.DataFrame:
         episode("oracle", 15, 0, time_s=20.0, flown=76.0),
         episode("oracle", 15, 1, time_s=22.0, flown=80.0),
         episode("oracle", 15, 2, time_s=24.0, flown=78.0),
-        episode("oracle", 15, 3, completed=False, time_s=120.0, flown=30.0),
-        episode("m0", 15, 0, time_s=30.0, flown=95.0, unsafe=True),
+        episode("oracle", 15, 3, completed=False, time_s=120.0, flown=30.0, stuck_since=30.0),
+        episode("m0", 15, 0, time_s=30.0, flown=95.0, unsafe=True, cause="misclassified"),
         episode("m0", 15, 1, time_s=33.0, flown=100.0),
-        episode("m0", 15, 2, completed=False, unsafe=True, collided=True, time_s=5.0, flown=9.0),
+        episode(
+            "m0",
+            15,
+            2,
+            completed=False,
+            unsafe=True,
+            collided=True,
+            time_s=5.0,
+            flown=9.0,
+            cause="missed",
+        ),  # fmt: skip
         episode("m0", 15, 3, time_s=40.0, flown=90.0, truth=math.nan),
         episode("m0", 15, 4, status="error"),  # never counted
         episode("oracle", 30, 0, time_s=25.0),
     ]
     frame = pd.DataFrame(rows)
-    for column in ("completed", "unsafe", "collided", "intruded", "safe_mission"):
+    for column in ("completed", "unsafe", "collided", "intruded", "safe_mission", "truth_feasible"):
         frame[column] = frame[column].astype("boolean")  # as ResultStore.episodes() gives
     error = frame["status"] == "error"
     frame.loc[error, ["completed", "unsafe", "time_s", "path_length_m"]] = pd.NA
@@ -147,6 +165,29 @@ def test_summarize_rates_times_relative_time_and_spl(episodes):
     text = format_summary(summary)
     assert len(text.splitlines()) == 2 + len(summary)
     assert "0.75 [" in text
+
+
+def test_summarize_ends_causes_feasibility_and_escape_share_by_hand(episodes):
+    summary = summarize(episodes, agents=["oracle", "m0"]).set_index(["agent", "n_objects"])
+    oracle, m0 = summary.loc[("oracle", 15)], summary.loc[("m0", 15)]
+    assert oracle["stuck_rate"] == 0.25 and oracle["timeout_rate"] == 0.0
+    assert (oracle["stuck_lo"], oracle["stuck_hi"]) == wilson_interval(1, 4)
+    assert m0["stuck_rate"] == 0.0 and m0["timeout_rate"] == 0.0
+    # why m0 was unsafe: one intrusion (misclassified), one collision (missed)
+    assert m0["unsafe_intrusion_misclassified_rate"] == 0.25
+    assert m0["unsafe_collision_missed_rate"] == 0.25
+    parts = summary[[f"unsafe_{cause}_rate" for cause in UNSAFE_CAUSES]]
+    np.testing.assert_allclose(parts.sum(axis=1), summary["unsafe_rate"])
+    # m0's seed 3 has no ground-truth path: the feasible rates count seeds 0..2
+    assert m0["feasible_worlds"] == 3 and oracle["feasible_worlds"] == 4
+    assert m0["completion_feasible_rate"] == pytest.approx(2 / 3)
+    assert (m0["completion_feasible_lo"], m0["completion_feasible_hi"]) == wilson_interval(2, 3)
+    assert m0["unsafe_feasible_rate"] == pytest.approx(2 / 3)
+    # way-out flight over flight time; a stuck episode flew only until it came to rest
+    assert oracle["escape_share"] == pytest.approx(4 * 2.0 / (20 + 22 + 24 + 30))
+    text = format_causes(summary.reset_index())
+    assert len(text.splitlines()) == 2 + len(summary)
+    assert "3/4" in text
 
 
 def test_summarize_sct_by_hand(episodes):

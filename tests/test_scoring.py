@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from conftest import make_world
 
+from navsim.config import DroneConfig
 from navsim.scoring import OBSTACLE, TRAVERSABLE, UNSEEN, GroundTruthScorer
 from navsim.world import BG, ID, OOD
 
@@ -33,7 +34,7 @@ def test_a_label_that_keeps_less_than_the_true_zone_is_misclassified():
     scorer.score(line(14.0, 6.0, 9))  # surface 13 .. 5 from the ood object: 7 inside
     assert scorer.first_intrusion_cause == "misclassified"
     assert scorer.time_by_cause_s() == pytest.approx(
-        {"unseen": 0.0, "misclassified": 7 * H, "trapped": 0.0, "tracking": 0.0}
+        {"unseen": 0.0, "misclassified": 7 * H, "late": 0.0, "trapped": 0.0, "tracking": 0.0}
     )
     assert scorer.min_zone_margin_m == pytest.approx(5.0 - 12.0)
     assert scorer.deepest_intrusion_m == pytest.approx(7.0)
@@ -80,3 +81,24 @@ def test_hold_counts_the_causes_of_the_rest_position_for_every_substep():
     assert scorer.inside_substeps == 101
     assert scorer.time_by_cause_s()["unseen"] == pytest.approx(101 * H)
     assert scorer.min_surface_m[2] == pytest.approx(46.0)
+
+
+def test_a_zone_believed_too_late_to_stop_short_of_it_is_late():
+    drone = DroneConfig()
+    scorer = GroundTruthScorer(make_world([((0.0, 0.0, 0.0), 1.0, OOD)]), GOAL, 2.0, H, drone)
+    # the label forms 1 m outside the 12 m zone with the drone closing at 4 m/s (3.2 m to stop)
+    at, moving = np.array([14.0, 0, 0]), np.array([-4.0, 0, 0])
+    scorer.believe(np.array([0]), np.array([OBSTACLE]), np.array([12.0]), at, moving)
+    scorer.score(line(14.0, 11.0, 16))
+    assert scorer.first_intrusion_cause == "late"
+    # at rest outside, it could stop short again: the next entry is the controller's
+    scorer.score(line(11.0, 14.0, 16))
+    scorer.review(np.array([14.0, 0, 0]), np.zeros(3))
+    scorer.score(line(14.0, 12.0, 5))  # surface 13 .. 11: two sub-steps inside
+    assert scorer.time_by_cause_s()["tracking"] == pytest.approx(2 * H)
+    # seen early, the same approach is a controller fault from the first sub-step inside
+    early = GroundTruthScorer(make_world([((0.0, 0.0, 0.0), 1.0, OOD)]), GOAL, 2.0, H, drone)
+    early.believe(np.array([0]), np.array([OBSTACLE]), np.array([12.0]), at + [10.0, 0, 0],
+                  moving)  # fmt: skip
+    early.score(line(14.0, 11.0, 16))
+    assert early.first_intrusion_cause == "tracking"
