@@ -24,6 +24,7 @@ import math
 import tomllib
 import types
 import typing
+from importlib import resources
 from dataclasses import MISSING, dataclass, fields, is_dataclass, replace
 from pathlib import Path
 
@@ -38,8 +39,9 @@ from navsim.config import (
 )
 from navsim.perception.library import is_path, resolve_model
 
-SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
-"""The shipped scenarios (the repository's ``scenarios/``)."""
+SCENARIO_DIR = Path(str(resources.files("navsim.scenarios")))
+"""The shipped scenarios: the package data ``navsim.scenarios`` (the repository's ``scenarios/``,
+installed with navsim by a wheel, ``pip install .`` or an editable install)."""
 
 DEFAULT_SCENARIO = SCENARIO_DIR / "paper.toml"
 

@@ -3,7 +3,8 @@
 A reference to a model is either a path (it ends in ``.toml`` or contains a path separator) or
 a name. A name is looked up, in order, among
 
-1. the shipped models, ``scenarios/perception/NAME.toml`` of the navsim checkout;
+1. the shipped models, ``perception/NAME.toml`` of the package data ``navsim.scenarios`` (the
+   repository's ``scenarios/perception``, installed with navsim);
 2. the built-in models that need no file (``oracle``), for an install without the scenarios;
 3. the user models: ``NAME.toml`` in each folder of the ``NAVSIM_MODELS`` environment variable
    (``os.pathsep``-separated), or in ``./models`` when it is unset.
@@ -17,6 +18,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -24,8 +26,9 @@ import numpy as np
 from navsim.perception.files import ModelFile, label_kind, read_model_file
 from navsim.perception.model import BUILTIN_MODELS, PerceptionModel
 
-SHIPPED_DIR = Path(__file__).resolve().parents[2] / "scenarios" / "perception"
-"""Where the shipped model files live (the repository's ``scenarios/perception``)."""
+SHIPPED_DIR = Path(str(resources.files("navsim.scenarios"))) / "perception"
+"""Where the shipped model files live: ``perception/`` of the package data ``navsim.scenarios``
+(the repository's ``scenarios/perception``)."""
 
 USER_MODELS_ENV = "NAVSIM_MODELS"
 """Environment variable naming the user-model folders (``os.pathsep``-separated)."""
