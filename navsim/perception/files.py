@@ -60,6 +60,14 @@ RENORMALIZE_TOLERANCE = 0.005
 EXACT_SUM_TOLERANCE = 1e-9
 """Row sums closer to 1 than this are taken as exact (no renormalization note)."""
 
+MAX_CLEARANCE_M = 10_000.0
+"""Largest clearance a model file may give (an assumption, not a published number): ten
+kilometres is far beyond any standoff policy (the paper's largest is 12 m), and keeping every
+clearance this small keeps the squared distances the planner compares finite."""
+
+MAX_COUNT = 2**53
+"""Largest detection count: the whole numbers a double holds exactly (larger ones overflow)."""
+
 TRAVERSABLE = "traversable"
 """The clearance value of a label the planner ignores (flies through)."""
 
@@ -443,6 +451,12 @@ class _Validator:
                 elif counts and value != int(value):
                     self.fail(entry, f"{value!r}, expected a whole number (a count of detections)")
                     ok = False
+                elif counts and value > MAX_COUNT:
+                    self.fail(entry, f"{value!r}, expected a count of at most 2**53")
+                    ok = False
+                elif not counts and value > 1 + RENORMALIZE_TOLERANCE:
+                    self.fail(entry, f"{value!r}, expected a probability in [0, 1]")
+                    ok = False
                 elif n_labels is not None:
                     matrix[i, j] = float(value)
         return matrix if ok and n_labels is not None else None
@@ -524,7 +538,7 @@ class _Validator:
         return out if ok and n_labels is not None else None
 
     def _clearance(self, data: Mapping, labels: tuple[str, ...] | None) -> dict:
-        value_rule = f'a clearance in metres >= 0 or "{TRAVERSABLE}"'
+        value_rule = f'a clearance in metres in [0, {MAX_CLEARANCE_M:g}] or "{TRAVERSABLE}"'
         expected = f"expected {value_rule}"
         if "clearance_m" not in data:
             self.fail("clearance_m", f"missing, expected a table with, per label, {value_rule}")
@@ -540,7 +554,7 @@ class _Validator:
                 self.fail(field_name, f"unknown label, expected one of {', '.join(labels)}")
             elif value == TRAVERSABLE:
                 out[key] = None
-            elif _is_number(value) and math.isfinite(value) and value >= 0:
+            elif _is_number(value) and 0 <= value <= MAX_CLEARANCE_M:
                 out[key] = float(value)
             else:
                 self.fail(field_name, f"{value!r}, {expected}")

@@ -1,5 +1,6 @@
 import math
 import tomllib
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +48,9 @@ MALFORMED = {
     "name-mismatch": ("name", 1),
     "unknown-true-class": ("rows.car", 1),
     "two-class-three-columns": ("rows.id", 3),
+    "clearance-huge": ("clearance_m.ood", 1),
+    "entry-huge": ("rows.id[id]", 2),
+    "count-huge": ("counts.ood[id]", 2),
 }
 
 
@@ -67,6 +71,19 @@ def test_malformed_file_is_rejected_with_one_line_per_problem(stem, capsys):
     for line in lines:
         assert line.startswith(f"{path}: ")
         assert "expected" in line
+
+
+@pytest.mark.parametrize("stem", ["clearance-huge", "entry-huge", "count-huge"])
+def test_huge_numbers_are_rejected_without_overflow_warnings(stem, capsys):
+    path = CORPUS / f"{stem}.toml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a numpy overflow warning would fail the test
+        assert main(["perception", "validate", str(path)]) == 2
+        assert main(["run", "--agent", str(path), "--objects", "3"]) == 2
+    field, n_messages = MALFORMED[stem]
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 * n_messages  # validate, then run: one line per problem each
+    assert all(f"{path}: {field.split('[')[0]}" in line for line in err)
 
 
 @pytest.mark.parametrize("stem", ["row-sum-0.9", "not-toml", "unknown-label"])
