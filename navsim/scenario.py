@@ -24,8 +24,8 @@ import math
 import tomllib
 import types
 import typing
+from dataclasses import MISSING, dataclass, field, fields, is_dataclass, replace
 from importlib import resources
-from dataclasses import MISSING, dataclass, fields, is_dataclass, replace
 from pathlib import Path
 
 from navsim.agents import Agent
@@ -37,7 +37,7 @@ from navsim.config import (
     ScoringConfig,
     WorldConfig,
 )
-from navsim.perception.library import is_path, resolve_model
+from navsim.perception.library import UnknownModelError, is_path, resolve_model
 
 SCENARIO_DIR = Path(str(resources.files("navsim.scenarios")))
 """The shipped scenarios: the package data ``navsim.scenarios`` (the repository's ``scenarios/``,
@@ -73,6 +73,8 @@ class ScenarioFile:
         objects: the N values of the sweep.
         seeds: number of seeds (0 .. seeds-1).
         baseline: the agent that relative times are measured against, or None.
+        added_agents: agents that ``--agents`` added to the file's own (name -> the model
+            reference as given); they are in ``agents`` and in the content hash too.
     """
 
     path: Path
@@ -83,6 +85,7 @@ class ScenarioFile:
     objects: tuple[int, ...]
     seeds: int
     baseline: str | None
+    added_agents: dict[str, str] = field(default_factory=dict)
 
     @property
     def content_hash(self) -> str:
@@ -191,20 +194,34 @@ def with_overrides(
 ) -> ScenarioFile:
     """The same scenario on a narrower or wider grid (``--agents``, ``--objects``, ``--seeds``).
 
+    Each ``agents`` entry is an agent of the scenario, which is selected, or a perception model
+    (a name, or a path relative to the working directory), which is added as an agent named
+    after the model: its name keys its random streams, exactly as a scenario agent's does.
+
     Raises:
-        ScenarioError: for an agent the scenario does not define.
+        ScenarioError: for an entry that is neither, or an added model whose name is already
+            another agent of the scenario.
     """
-    run_agents = spec.run_agents
+    run_agents, all_agents, added = spec.run_agents, spec.agents, dict(spec.added_agents)
     if agents is not None:
-        unknown = [a for a in agents if a not in spec.agents]
-        if unknown:
-            raise ScenarioError(
-                f"--agents: {', '.join(unknown)} not in {spec.path} "
-                f"(its agents: {', '.join(spec.agents)})"
-            )
-        if not agents or len(set(agents)) != len(agents):
+        if not agents or not all(agents) or len(set(agents)) != len(agents):
             raise ScenarioError(f"--agents: expected one or more distinct names, got {agents!r}")
-        run_agents = tuple(agents)
+        all_agents, run_agents = dict(spec.agents), []
+        for ref in agents:
+            if ref not in all_agents:
+                agent = _added_agent(spec, ref)
+                if agent.name in all_agents:
+                    raise ScenarioError(
+                        f"--agents: {ref} is the model {agent.name!r}, which is already the "
+                        f"name of an agent of {spec.path}: refer to that agent by its name"
+                    )
+                all_agents[agent.name] = agent
+                added[agent.name] = ref
+                ref = agent.name
+            if ref in run_agents:
+                raise ScenarioError(f"--agents: {ref!r} is named twice")
+            run_agents.append(ref)
+        run_agents = tuple(run_agents)
     problem = _grid_problem(
         list(objects) if objects is not None else list(spec.objects),
         seeds if seeds is not None else spec.seeds,
@@ -213,10 +230,27 @@ def with_overrides(
         raise ScenarioError(f"--{problem[0]}: {problem[1]}")
     return replace(
         spec,
+        agents=all_agents,
         run_agents=run_agents,
         objects=tuple(objects) if objects is not None else spec.objects,
         seeds=seeds if seeds is not None else spec.seeds,
+        added_agents=added,
     )
+
+
+def _added_agent(spec: ScenarioFile, ref: str) -> Agent:
+    """The agent ``--agents`` adds for the model ``ref`` (a name or a path)."""
+    try:
+        model = resolve_model(ref)
+    except UnknownModelError:
+        raise ScenarioError(
+            f"--agents: {ref!r} is neither an agent of {spec.path} (its agents: "
+            f"{', '.join(spec.agents)}) nor a perception model (navsim perception list; or a "
+            "path to a .toml model file)"
+        ) from None
+    except ValueError as exc:
+        raise ScenarioError(f"--agents: {str(exc).splitlines()[0]}") from None
+    return Agent(name=model.name, model=model)
 
 
 def _build(cls: type, table: dict, section: str, fail) -> object:

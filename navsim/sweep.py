@@ -1,15 +1,19 @@
 """The sweep: agents x N x seeds, in parallel through joblib, into the results store.
 
 Every episode is a pure function of (scenario, agent, N, seed), so the table is the same for any
-worker count, backend or completion order. Episodes run in worker processes (joblib's loky
-by default, or an existing Dask cluster); the parent writes each row to the store as soon as
-it arrives. Seeds are paired: at a given (N, seed) every agent flies the same world.
+worker count, backend or completion order. Episodes run in worker processes (local loky
+processes by default, ``navsim.workers``; or an existing Dask cluster through joblib); the
+parent writes each row to the store as soon as it arrives. A local worker that crashes or runs
+past ``episode_timeout_s`` costs only its episode, stored as an error row that says why.
+Seeds are paired: at a given (N, seed) every agent flies the same world.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import signal
 import sys
 import time
 import traceback
@@ -27,14 +31,24 @@ from navsim.config import Scenario
 from navsim.episode import ground_truth_plan, run_episode
 from navsim.scenario import ScenarioFile
 from navsim.store import ResultStore, check_folder
+from navsim.workers import Lost, WorkerPool
 from navsim.world import generate_world
 
 if TYPE_CHECKING:
     from distributed import Client
 
 BACKENDS = ("loky", "dask")
+RESULTS_DIR = Path("results")
+"""Where sweeps go by default (``results/<scenario>-<timestamp>``), relative to the working
+directory; ``navsim sweep --resume`` looks here."""
 DASK_CONNECT_TIMEOUT_S = 30.0
 """How long to try reaching a Dask scheduler before giving up (distributed's own default)."""
+
+FAULT_ENV = "NAVSIM_TEST_FAULT"
+"""Fault injection for navsim's own tests, unset in any real use. ``kill:AGENT:N:SEED`` makes
+that episode SIGKILL the process running it; ``sleep:AGENT:N:SEED`` makes it sleep for an hour
+instead of flying; several are comma-separated. It lets the tests crash and stall real worker
+processes, which no valid scenario does on purpose."""
 
 
 class BackendError(RuntimeError):
@@ -79,21 +93,47 @@ def truth_path_length(scenario: Scenario, n_objects: int, seed: int) -> float:
     return float(np.linalg.norm(np.diff(plan.waypoints_m, axis=0), axis=1).sum())
 
 
-def run_cell(scenario: Scenario, scenario_hash: str, agent: Agent, cell: Cell) -> dict:
-    """Run one episode; never raises: a failure becomes a row with status 'error'."""
-    key = {
+def _cell_key(scenario_hash: str, agent: Agent, cell: Cell) -> dict:
+    return {
         "scenario_hash": scenario_hash,
         "agent": cell.agent,
         "model": agent.model.name,
         "n_objects": cell.n_objects,
         "seed": cell.seed,
     }
+
+
+def _injected_fault(cell: Cell) -> None:
+    """Act on ``FAULT_ENV`` (tests only): kill this process or stall, where it names ``cell``."""
+    for item in filter(None, os.environ.get(FAULT_ENV, "").split(",")):
+        action, _, target = item.partition(":")
+        if target.rsplit(":", 2) == [cell.agent, str(cell.n_objects), str(cell.seed)]:
+            if action == "kill":
+                os.kill(os.getpid(), signal.SIGKILL)
+            elif action == "sleep":
+                time.sleep(3600)
+
+
+def run_cell(scenario: Scenario, scenario_hash: str, agent: Agent, cell: Cell) -> dict:
+    """Run one episode; never raises: a failure becomes a row with status 'error'."""
+    key = _cell_key(scenario_hash, agent, cell)
+    _injected_fault(cell)
     try:
         result = run_episode(scenario, agent, n_objects=cell.n_objects, seed=cell.seed)
         truth = truth_path_length(scenario, cell.n_objects, cell.seed)
     except Exception:  # noqa: BLE001 - the sweep records every failure and goes on
         return {**key, "status": "error", "error": traceback.format_exc()}
     return {**result.to_dict(), **key, "truth_path_m": truth, "status": "ok", "error": None}
+
+
+def lost_row(scenario_hash: str, agent: Agent, cell: Cell, lost: Lost) -> dict:
+    """The error row of an episode whose worker died or passed the time limit."""
+    kind = "EpisodeTimeout" if lost.timed_out else "WorkerLost"
+    return {
+        **_cell_key(scenario_hash, agent, cell),
+        "status": "error",
+        "error": f"{kind}: {lost.reason}",
+    }
 
 
 @dataclass
@@ -106,6 +146,9 @@ class SweepOutcome:
     errors: int
     elapsed_s: float
     interrupted: bool = False
+    workers: int = 1  # local worker processes (1: possibly this process); 0 on a Dask cluster
+    crashed: int = 0
+    timed_out: int = 0
 
 
 def run_sweep(
@@ -117,20 +160,29 @@ def run_sweep(
     scheduler: str | None = None,
     progress: bool = True,
     command: str = "",
+    episode_timeout_s: float | None = None,
+    recompute: bool = False,
 ) -> SweepOutcome:
     """Run every missing episode of ``spec`` into the store in ``folder``.
 
     Args:
         spec: the scenario file (with any command-line overrides applied).
-        folder: output folder; created if missing, refused if it holds another scenario.
-        jobs: worker processes (default: all cores); 1 runs in this process.
+        folder: output folder; created if missing, refused if it holds another scenario or
+            rows of another navsim version.
+        jobs: worker processes (default: all cores), never more than the episodes to run;
+            1 runs in this process (unless ``episode_timeout_s`` is set).
         backend: "loky" (local processes) or "dask" (an existing cluster at ``scheduler``).
         scheduler: the Dask scheduler address, e.g. "tcp://127.0.0.1:8786".
         progress: show a progress bar on stderr.
         command: the command line, recorded in the manifest.
+        episode_timeout_s: wall-clock limit per episode in seconds (loky only); an episode past
+            it is stopped and stored as an error row.
+        recompute: delete every stored row first and run the whole grid (also accepts a folder
+            written by another navsim version).
 
     Raises:
-        StoreMismatch: ``folder`` holds another scenario's results (nothing is written).
+        StoreMismatch: ``folder`` holds another scenario's results, or (without ``recompute``)
+            rows of another navsim version (nothing is written).
         BackendError: Dask is not installed or no scheduler answers at ``scheduler`` within
             ``DASK_CONNECT_TIMEOUT_S`` (nothing is written).
     """
@@ -138,12 +190,23 @@ def run_sweep(
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend == "dask" and not scheduler:
         raise ValueError("the dask backend needs --scheduler ADDRESS")
+    if backend == "dask" and episode_timeout_s is not None:
+        raise ValueError("an episode time limit needs the loky backend")
     scenario_hash = spec.content_hash
-    check_folder(folder, scenario_hash)
+    check_folder(folder, scenario_hash, recompute=recompute)
     client = _dask_client(scheduler) if backend == "dask" else None
+    store = ResultStore(
+        folder,
+        scenario_hash=scenario_hash,
+        scenario_text=spec.text,
+        scenario_name=spec.scenario.name,
+        recompute=recompute,
+        extra={"added_agents": json.dumps(spec.added_agents)} if spec.added_agents else None,
+    )
     try:
-        return _run(spec, folder, scenario_hash, jobs, client, progress, command)
+        return _run(spec, store, jobs, client, progress, command, episode_timeout_s)
     finally:
+        store.close()
         if client is not None:
             client.close()
 
@@ -162,77 +225,92 @@ def _dask_client(scheduler: str) -> Client:
         raise BackendError(f"--scheduler {scheduler}: cannot connect: {first}") from None
 
 
+def worker_count(jobs: int | None, episodes: int) -> int:
+    """Worker processes for ``episodes`` episodes: ``jobs`` (default: all cores), capped.
+
+    Never more than one per episode (``--jobs 500`` for 2 episodes starts 2), at least one.
+    """
+    return max(1, min(jobs or os.cpu_count() or 1, episodes))
+
+
 def _run(
     spec: ScenarioFile,
-    folder: str | Path,
-    scenario_hash: str,
+    store: ResultStore,
     jobs: int | None,
     client: Client | None,
     progress: bool,
     command: str,
+    episode_timeout_s: float | None,
 ) -> SweepOutcome:
-    store = ResultStore(
-        folder,
-        scenario_hash=scenario_hash,
-        scenario_text=spec.text,
-        scenario_name=spec.scenario.name,
-    )
     store.mark_started(command)
-    done = store.done_keys(scenario_hash)
+    done = store.done_keys(spec.content_hash)
     cells = grid(spec)
     todo = [c for c in cells if (c.agent, c.n_objects, c.seed) not in done]
     start = time.perf_counter()
-    errors = ran = 0
-    interrupted = False
+    outcome = SweepOutcome(
+        total=len(cells), skipped=len(cells) - len(todo), ran=0, errors=0, elapsed_s=0.0,
+        workers=0 if client is not None else worker_count(jobs, len(todo)),
+    )  # fmt: skip
     bar = _progress_bar(len(todo), progress)
+    rows = _execute(spec, todo, jobs, client, episode_timeout_s)
     try:
-        for row in _execute(spec, scenario_hash, todo, jobs, client):
+        for row in rows:
             store.put(row)
-            ran += 1
-            errors += row["status"] != "ok"
+            _count(outcome, row)
             bar.update(1)
-            if errors:
-                bar.set_postfix(errors=errors)
+            if outcome.errors:
+                bar.set_postfix(errors=outcome.errors)
     except KeyboardInterrupt:
-        interrupted = True
+        outcome.interrupted = True
     finally:
+        rows.close()  # stops the workers at once, whatever was running
         bar.close()
         store.mark_finished()
-        store.close()
-    return SweepOutcome(
-        total=len(cells),
-        skipped=len(cells) - len(todo),
-        ran=ran,
-        errors=errors,
-        elapsed_s=time.perf_counter() - start,
-        interrupted=interrupted,
-    )
+    outcome.elapsed_s = time.perf_counter() - start
+    return outcome
+
+
+def _count(outcome: SweepOutcome, row: dict) -> None:
+    outcome.ran += 1
+    if row["status"] != "ok":
+        outcome.errors += 1
+        outcome.crashed += row["error"].startswith("WorkerLost:")
+        outcome.timed_out += row["error"].startswith("EpisodeTimeout:")
 
 
 def _execute(
     spec: ScenarioFile,
-    scenario_hash: str,
     todo: list[Cell],
     jobs: int | None,
     client: Client | None,
+    episode_timeout_s: float | None,
 ) -> Iterator[dict]:
-    """Rows of ``todo`` as they finish: on the Dask ``client``'s cluster, else local processes."""
+    """Rows of ``todo`` as they finish, in completion order.
+
+    On the Dask ``client``'s cluster; in this process for ``jobs`` 1 without a time limit;
+    else in local worker processes that survive a crash or an overrun (``WorkerPool``).
+    """
     if not todo:
         return
-    tasks = (
-        joblib.delayed(run_cell)(spec.scenario, scenario_hash, spec.agents[c.agent], c)
-        for c in todo
-    )
+    scenario_hash = spec.content_hash
+
+    def arguments(c: Cell) -> tuple:
+        return spec.scenario, scenario_hash, spec.agents[c.agent], c
+
     if client is not None:
+        tasks = (joblib.delayed(run_cell)(*arguments(c)) for c in todo)
         with joblib.parallel_config(backend="dask", client=client):
             yield from joblib.Parallel(return_as="generator_unordered")(tasks)
         return
-    n_jobs = jobs or os.cpu_count() or 1
-    if n_jobs == 1:
+    if jobs == 1 and episode_timeout_s is None:
         for c in todo:
-            yield run_cell(spec.scenario, scenario_hash, spec.agents[c.agent], c)
+            yield run_cell(*arguments(c))
         return
-    yield from joblib.Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
+    with WorkerPool(run_cell, worker_count(jobs, len(todo)), timeout_s=episode_timeout_s) as pool:
+        for cell, row in pool.map_unordered((c, arguments(c)) for c in todo):
+            if isinstance(row, Lost):
+                row = lost_row(scenario_hash, spec.agents[cell.agent], cell, row)
+            yield row
 
 
 def _progress_bar(total: int, enabled: bool):
