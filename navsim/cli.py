@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 
-from navsim.argtypes import int_list, non_negative_int, positive_int
+from navsim.argtypes import int_list, non_negative_int, positive_float, positive_int
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
 
 
 class UsageError(Exception):
@@ -61,14 +63,51 @@ def _add_run(subparsers) -> None:
         action="store_true",
         help="validate every plan with OMPL's checker (debug mode for planner changes)",
     )
+    _add_allow_large(run)
     run.set_defaults(handler=_run)
+
+
+def _add_allow_large(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--allow-large",
+        action="store_true",
+        help="start even where the planner grid, N or the memory needed exceeds the checks",
+    )
+
+
+def check_work(command: str, scenario, objects, models, *, workers: int, allow: bool) -> None:
+    """Refuse, in one line, work too large to start (``navsim.budget``) unless ``allow``."""
+    if allow:
+        return
+    from navsim.budget import work_problem
+
+    problem = work_problem(scenario, objects, models, workers=workers)
+    if problem is not None:
+        raise UsageError(f"navsim {command}: {problem}")
+
+
+def check_output(check, *args) -> object:
+    """Run an output check of ``navsim.outputs``; its refusal becomes a UsageError."""
+    from navsim.outputs import OutputError
+
+    try:
+        return check(*args)
+    except OutputError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _run(args: argparse.Namespace) -> int:
     from navsim.agents import resolve_agent
     from navsim.config import Scenario
     from navsim.episode import Trace, run_episode
+    from navsim.outputs import check_output_file
 
+    if args.trace:
+        check_output(check_output_file, "navsim run: --trace", args.trace)
+    if args.plot:
+        from navsim.episode_plot import FORMATS
+
+        check_output(check_output_file, "navsim run: --plot", args.plot, FORMATS)
     scenario, scenario_agents = Scenario(), {}
     if args.scenario:
         from navsim.scenario import ScenarioError, load_scenario
@@ -82,6 +121,7 @@ def _run(args: argparse.Namespace) -> int:
         agent = scenario_agents.get(args.agent) or resolve_agent(args.agent)
     except ValueError as exc:
         raise UsageError(f"navsim run: --agent: {exc}") from None
+    check_work("run", scenario, [args.objects], [agent.model], workers=1, allow=args.allow_large)
     checker, world = None, None
     if args.check_plans:
         from navsim.planner.check import EpisodePlanChecker, OmplMissingError
@@ -94,10 +134,14 @@ def _run(args: argparse.Namespace) -> int:
             raise UsageError(f"navsim run: --check-plans: {exc}") from None
         world = checker.world
     trace = Trace() if args.trace or args.plot else None
-    result = run_episode(
-        scenario, agent, n_objects=args.objects, seed=args.seed, trace=trace, world=world,
-        on_plan=checker,
-    )  # fmt: skip
+    try:
+        result = run_episode(
+            scenario, agent, n_objects=args.objects, seed=args.seed, trace=trace, world=world,
+            on_plan=checker,
+        )  # fmt: skip
+    except MemoryError as exc:
+        print(f"navsim run: out of memory: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 1
     if args.trace:
         trace.write(args.trace)
     if args.plot:
@@ -123,20 +167,53 @@ def _add_sweep(subparsers) -> None:
             "results store, then write episodes.csv, summary.csv and the summary table. "
             "Rerunning the same command on the same --out computes only missing episodes."
         ),
+        allow_abbrev=False,  # the resume command it prints repeats the flags as given
     )
     sweep.add_argument(
-        "scenario", nargs="?", help="scenario TOML file (default: scenarios/paper.toml)"
+        "scenario", nargs="?", help="scenario TOML file (default: the shipped paper.toml)"
     )
-    sweep.add_argument("--agents", help="comma-separated subset of the scenario's agents")
-    sweep.add_argument("--objects", type=int_list, help="comma-separated N values, e.g. 15,30")
+    sweep.add_argument(
+        "--agents",
+        help="comma-separated agents of the scenario, or perception models (a name or a .toml "
+        "path) to add as agents named after the model",
+    )
+    sweep.add_argument(
+        "--objects",
+        type=_objects,
+        nargs="+",
+        metavar="N",
+        help="N values, comma- or space-separated: 15,30 or 15 30",
+    )
     sweep.add_argument("--seeds", type=positive_int, help="run seeds 0..K-1")
-    sweep.add_argument("--jobs", type=positive_int, help="worker processes (default: all cores)")
+    sweep.add_argument(
+        "--jobs", type=positive_int, help="worker processes (default: all cores, at most one "
+        "per episode); 1 runs in this process",
+    )  # fmt: skip
     sweep.add_argument(
         "--backend", choices=["loky", "dask"], default="loky",
         help="loky: local processes (default); dask: an existing cluster (--scheduler)",
     )  # fmt: skip
     sweep.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
     sweep.add_argument("--out", help="output folder (default: results/<scenario>-<timestamp>)")
+    sweep.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the newest folder under results/ that holds this scenario's results",
+    )
+    sweep.add_argument(
+        "--recompute",
+        action="store_true",
+        help="delete every row of --out and run the whole grid again (also for a folder "
+        "written by another navsim version)",
+    )
+    sweep.add_argument(
+        "--episode-timeout",
+        type=positive_float,
+        metavar="S",
+        help="wall-clock limit per episode in seconds: an episode past it is stopped and "
+        "stored as an error (loky backend)",
+    )
+    _add_allow_large(sweep)
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
     sweep.add_argument(
         "--no-figures", action="store_true", help="tables only: no figures, no report.html"
@@ -155,70 +232,141 @@ def _add_sweep(subparsers) -> None:
     report.set_defaults(handler=_report)
 
 
-def _sweep(args: argparse.Namespace) -> int:
-    import time
+def _objects(text: str) -> list[int]:
+    """One --objects word: an integer or comma-separated integers, all >= 0."""
+    try:
+        return int_list(text)
+    except argparse.ArgumentTypeError:
+        hint = " (the scenario file goes before --objects)" if text.endswith(".toml") else ""
+        raise argparse.ArgumentTypeError(
+            f"expected integers >= 0, comma- or space-separated, got {text!r}{hint}"
+        ) from None
 
+
+def _sweep(args: argparse.Namespace) -> int:
     from navsim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, with_overrides
     from navsim.store import StoreMismatch, check_folder
-    from navsim.sweep import BackendError, run_sweep
+    from navsim.sweep import BackendError, grid, run_sweep, worker_count
 
     if args.backend == "dask" and not args.scheduler:
         raise UsageError("navsim sweep: --backend dask needs --scheduler ADDRESS")
+    if args.backend == "dask" and args.episode_timeout is not None:
+        raise UsageError("navsim sweep: --episode-timeout: needs --backend loky (local workers)")
+    if args.resume and args.out:
+        raise UsageError("navsim sweep: --resume picks the folder itself: give it or --out")
     try:
         spec = load_scenario(args.scenario or DEFAULT_SCENARIO)
         spec = with_overrides(
             spec,
             agents=args.agents.split(",") if args.agents else None,
-            objects=args.objects,
+            objects=[n for word in args.objects for n in word] if args.objects else None,
             seeds=args.seeds,
         )
     except ScenarioError as exc:
         raise UsageError(f"navsim sweep: {exc}") from None
-    out = args.out or f"results/{spec.scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = _sweep_folder(args, spec)
     try:
-        check_folder(out, spec.content_hash)
+        check_folder(out, spec.content_hash, recompute=args.recompute)
     except StoreMismatch as exc:
         raise UsageError(f"navsim sweep: {exc}") from None
-    episodes = len(spec.run_agents) * len(spec.objects) * spec.seeds
+    episodes = len(grid(spec))
+    workers = 1 if args.backend == "dask" else worker_count(args.jobs, episodes)
+    models = [spec.agents[a].model for a in spec.run_agents]
+    check_work(
+        "sweep", spec.scenario, spec.objects, models, workers=workers, allow=args.allow_large
+    )
     print(
         f"navsim sweep: {spec.scenario.name} ({spec.path}): {len(spec.run_agents)} agents x "
         f"N {list(spec.objects)} x {spec.seeds} seeds = {episodes} episodes -> {out}",
         file=sys.stderr,
     )
-    try:
-        outcome = run_sweep(
-            spec, out, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
-            progress=not args.no_progress, command=" ".join(["navsim", *args.argv]),
-        )  # fmt: skip
-    except (StoreMismatch, BackendError) as exc:
-        raise UsageError(f"navsim sweep: {exc}") from None
-    status = _write_report(out, figures=not args.no_figures)
+    from navsim.interrupts import StopOnInterrupt, resume_command
+
+    resume = resume_command(args.argv, out, drop=("--resume", "--recompute"))
+    guard = StopOnInterrupt(
+        notice="navsim sweep: stopping (every finished episode is kept in the store)",
+        again="navsim sweep: still stopping: closing the store",
+    )
+    with guard:
+        try:
+            outcome = run_sweep(
+                spec, out, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
+                progress=not args.no_progress, command=" ".join(["navsim", *args.argv]),
+                episode_timeout_s=args.episode_timeout, recompute=args.recompute,
+            )  # fmt: skip
+            status = _write_report(out, figures=not (args.no_figures or outcome.interrupted))
+        except (StoreMismatch, BackendError) as exc:
+            raise UsageError(f"navsim sweep: {exc}") from None
+        except KeyboardInterrupt:
+            print(f"navsim sweep: interrupted; resume with: {resume}", file=sys.stderr)
+            return EXIT_INTERRUPTED
     rate = outcome.ran / outcome.elapsed_s if outcome.elapsed_s > 0 else 0.0
     print(
-        f"ran {outcome.ran} episodes in {outcome.elapsed_s:.1f} s ({rate:.1f}/s), "
-        f"{outcome.skipped} already in the store, {outcome.errors} errors -> {out}",
+        f"ran {outcome.ran} episodes in {outcome.elapsed_s:.1f} s ({rate:.1f}/s) on "
+        f"{_workers_text(outcome.workers)}, {outcome.skipped} already in the store, "
+        f"{_errors_text(outcome)} -> {out}",
         file=sys.stderr,
     )
     if outcome.interrupted:
-        print("interrupted: rerun the same command to finish the missing episodes", file=sys.stderr)
-        return 130
+        print(
+            f"interrupted: {outcome.skipped + outcome.ran} of {outcome.total} episodes are in "
+            f"the store; resume with: {resume}",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
     if outcome.errors:
         print(
             f"navsim sweep: {outcome.errors} episodes failed (status 'error' in "
-            f"{out}/episodes.csv, with their tracebacks)",
+            f"{out}/episodes.csv, with their tracebacks or why their worker was lost)",
             file=sys.stderr,
         )
         return 1
     return status
 
 
+def _workers_text(workers: int) -> str:
+    return "the Dask cluster" if workers == 0 else f"{workers} worker{'s' * (workers > 1)}"
+
+
+def _errors_text(outcome) -> str:
+    parts = [
+        f"{outcome.crashed} lost with their worker" if outcome.crashed else "",
+        f"{outcome.timed_out} past --episode-timeout" if outcome.timed_out else "",
+    ]
+    detail = ", ".join(p for p in parts if p)
+    return f"{outcome.errors} errors" + (f" ({detail})" if detail else "")
+
+
+def _sweep_folder(args: argparse.Namespace, spec) -> str:
+    """The output folder: --out, the newest matching one (--resume), or a new timestamped one."""
+    import time
+
+    from navsim.outputs import check_output_folder
+    from navsim.store import newest_store_folder
+    from navsim.sweep import RESULTS_DIR
+
+    if args.resume:
+        found = newest_store_folder(RESULTS_DIR, spec.content_hash)
+        if found is None:
+            raise UsageError(
+                f"navsim sweep: --resume: no folder in {RESULTS_DIR}/ holds results of "
+                f"{spec.scenario.name!r} with these parameters and agents: run without --resume"
+            )
+        return str(found)
+    out = args.out or str(RESULTS_DIR / f"{spec.scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    check_output(check_output_folder, "navsim sweep: --out", out)
+    return out
+
+
 def _report(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    from navsim.outputs import check_output_folder
+    from navsim.store import StoreMismatch, check_results_folder
 
-    from navsim.store import DB_NAME
-
-    if not (Path(args.out) / DB_NAME).exists():
-        raise UsageError(f"navsim report: {args.out}: no {DB_NAME} here (not a sweep folder)")
+    try:
+        check_results_folder(args.out)
+    except StoreMismatch as exc:
+        raise UsageError(f"navsim report: {exc}") from None
+    check_output(check_output_folder, "navsim report: OUT", args.out)
     return _write_report(args.out, figures=not args.no_figures)
 
 
@@ -292,7 +440,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``navsim`` console script; returns the exit code."""
+    """Entry point of the ``navsim`` console script; returns the exit code.
+
+    Bad input is one line on stderr and exit 2; Ctrl-C is one line and exit 130; a closed
+    output pipe (``navsim perception list | head``) ends the command quietly. None of them
+    prints a traceback.
+    """
     parser = build_parser()
     try:
         argv = list(sys.argv[1:] if argv is None else argv)
@@ -305,6 +458,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         print(str(exc), file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("navsim: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader is gone: point stdout at /dev/null so that the interpreter's final flush
+        # does not fail again (the recipe of Python's signal documentation)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

@@ -46,6 +46,13 @@ class WorldConfig:
             point = getattr(self, name)
             if len(point) != 3 or any(not 0 <= x <= s for x, s in zip(point, self.size_m)):
                 raise ValueError(f"world.{name} must lie inside the volume, got {point}")
+        distance = math.dist(self.start_m, self.goal_m)
+        if distance <= self.goal_radius_m:
+            raise ValueError(
+                f"world.goal_m must lie farther than world.goal_radius_m = {self.goal_radius_m} "
+                f"from world.start_m (the mission would be over before it starts), got "
+                f"{distance:g} m"
+            )
 
 
 @dataclass(frozen=True)

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 from navsim.argtypes import non_negative_int, positive_int
-from navsim.cli import UsageError
+from navsim.cli import UsageError, check_output
+from navsim.outputs import check_output_file, check_output_folder
 
 if TYPE_CHECKING:
     from navsim.agents import Agent
@@ -28,8 +28,9 @@ def add_parsers(subparsers) -> None:
             "Draw the safety/efficiency plane (unsafe rate against completion rate per agent "
             "and N over --objects-range), the safe-mission rate against N (oracle dashed as "
             "the upper bound) and completion, unsafe rate and median time against N, from "
-            "OUT's results store; write each as PNG and SVG into OUT/figures (or --out-dir) "
-            "and the one-file report OUT/report.html."
+            "OUT's results store; write each as PNG and SVG into OUT/figures and the one-file "
+            "report OUT/report.html, or both into --out-dir (which a subset chosen with "
+            "--agents or --objects-range needs: the sweep's own figures and report stay)."
         ),
     )
     plot.add_argument("out", metavar="OUT", help="a results folder written by navsim sweep")
@@ -41,9 +42,12 @@ def add_parsers(subparsers) -> None:
         help="N range of the safety/efficiency plane, inclusive (default: 30:90, the paper's)",
     )
     plot.add_argument(
-        "--out-dir", metavar="DIR", help="where the figures go (default: OUT/figures)"
+        "--out-dir",
+        metavar="DIR",
+        help="where the figures and their report.html go (default: OUT/figures and "
+        "OUT/report.html; required with --agents or another --objects-range)",
     )
-    plot.add_argument("--no-html", action="store_true", help="do not write OUT/report.html")
+    plot.add_argument("--no-html", action="store_true", help="do not write report.html")
     plot.set_defaults(handler=_plot)
 
     episode = subparsers.add_parser(
@@ -117,26 +121,44 @@ def _episode_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from navsim.plots import parse_objects_range, write_sweep_figures
-    from navsim.store import DB_NAME
+    from navsim.plots import PLANE_RANGE, parse_objects_range, read_sweep, write_sweep_figures
+    from navsim.store import StoreMismatch, check_results_folder
 
-    if not (Path(args.out) / DB_NAME).exists():
-        raise UsageError(f"navsim plot: {args.out}: no {DB_NAME} here (not a sweep folder)")
+    try:
+        check_results_folder(args.out)
+    except StoreMismatch as exc:
+        raise UsageError(f"navsim plot: {exc}") from None
     try:
         objects_range = parse_objects_range(args.objects_range)
     except ValueError as exc:
         raise UsageError(f"navsim plot: --objects-range: {exc}") from None
     agents = [a for a in args.agents.split(",") if a] if args.agents else None
-    try:
-        written = write_sweep_figures(
-            args.out, agents=agents, objects_range=objects_range, out_dir=args.out_dir
+    stored = list(read_sweep(args.out).summary.get("agent", []))
+    unknown = [a for a in agents or () if a not in stored]
+    if unknown:
+        raise UsageError(
+            f"navsim plot: --agents: {', '.join(unknown)} not in {args.out} "
+            f"(its agents: {', '.join(dict.fromkeys(stored)) or 'none yet'})"
         )
-    except ValueError as exc:
-        raise UsageError(f"navsim plot: --agents: {exc}") from None
+    if (agents is not None or objects_range != PLANE_RANGE) and args.out_dir is None:
+        raise UsageError(
+            "navsim plot: --agents or --objects-range draws a subset: give --out-dir DIR for "
+            f"its figures and report ({args.out}/figures and {args.out}/report.html stay the "
+            "whole sweep's)"
+        )
+    if args.out_dir is not None:
+        check_output(check_output_folder, "navsim plot: --out-dir", args.out_dir)
+    written = write_sweep_figures(
+        args.out, agents=agents, objects_range=objects_range, out_dir=args.out_dir
+    )
     if not args.no_html:
         from navsim.html_report import write_html_report
 
-        written.append(write_html_report(args.out, agents=agents, objects_range=objects_range))
+        written.append(
+            write_html_report(
+                args.out, agents=agents, objects_range=objects_range, folder=args.out_dir
+            )
+        )
     for path in written:
         print(path)
     return 0
@@ -147,10 +169,9 @@ def _plot_episode(args: argparse.Namespace) -> int:
 
     from navsim.episode_plot import FORMATS, animate_episode, save_episode_picture, trace_document
 
-    if Path(args.out).suffix.lower() not in FORMATS:
-        raise UsageError(f"navsim plot-episode: --out must end in {', '.join(FORMATS)}")
-    if args.animate and Path(args.animate).suffix.lower() != ".gif":
-        raise UsageError("navsim plot-episode: --animate must end in .gif")
+    check_output(check_output_file, "navsim plot-episode: --out", args.out, FORMATS)
+    if args.animate:
+        check_output(check_output_file, "navsim plot-episode: --animate", args.animate, (".gif",))
     try:
         doc = trace_document(args.trace)
         written = [save_episode_picture(doc, args.out)]
@@ -180,8 +201,7 @@ def _resolve(command: str, name: str) -> Agent:
 def _render(args: argparse.Namespace) -> int:
     from navsim.render import VIDEO_SUFFIXES, RenderUnavailable, configure_gl, render_episode
 
-    if Path(args.out).suffix.lower() not in VIDEO_SUFFIXES:
-        raise UsageError(f"navsim render: --out must end in {', '.join(VIDEO_SUFFIXES)}")
+    check_output(check_output_file, "navsim render: --out", args.out, VIDEO_SUFFIXES)
     if args.width < 16 or args.height < 16:
         raise UsageError("navsim render: --width and --height must be at least 16 pixels")
     if not args.fps > 0:

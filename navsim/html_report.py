@@ -208,10 +208,20 @@ def write_html_report(
     *,
     agents: Sequence[str] | None = None,
     objects_range: tuple[int, int] = PLANE_RANGE,
+    folder: str | Path | None = None,
 ) -> Path:
-    """Write OUT/report.html (see ``build_html_report``) and return its path."""
+    """Write the report page (see ``build_html_report``) and return its path.
+
+    Args:
+        out_folder: the sweep folder whose store is read.
+        agents: agents to show (default: all).
+        objects_range: inclusive N range of the safety/efficiency plane.
+        folder: where ``report.html`` goes (default: ``out_folder``, the sweep's own report; a
+            report of a subset belongs next to that subset's figures instead).
+    """
     page = build_html_report(out_folder, agents=agents, objects_range=objects_range)
-    path = Path(out_folder) / REPORT_NAME
+    path = Path(out_folder if folder is None else folder) / REPORT_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{REPORT_NAME}.tmp")
     tmp.write_text(page, encoding="utf-8")
     tmp.replace(path)

@@ -20,6 +20,7 @@ back from the Axes. Artists carry a ``gid`` naming what they show (``"plane:AGEN
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from collections.abc import Sequence
@@ -552,6 +553,15 @@ def scenario_order(scenario_text: str) -> tuple[list[str] | None, str | None]:
     return agents, data.get("sweep", {}).get("baseline", default)
 
 
+def added_agents(manifest: dict[str, str]) -> list[str]:
+    """The agents ``navsim sweep --agents`` added to the scenario's own, in the order given."""
+    try:
+        added = json.loads(manifest.get("added_agents") or "{}")
+    except json.JSONDecodeError:
+        return []
+    return list(added) if isinstance(added, dict) else []
+
+
 def model_labels(episodes: pd.DataFrame) -> dict[str, str]:
     """Legend text per agent: its name, with its perception model where the two differ."""
     if episodes.empty or "model" not in episodes:
@@ -579,6 +589,8 @@ def read_sweep(out_folder: str | Path) -> SweepData:
     finally:
         store.close()
     agents, baseline = scenario_order(manifest.get("scenario_text", ""))
+    if agents is not None:  # then the agents `--agents` added, in the order given
+        agents += [a for a in added_agents(manifest) if a not in agents]
     if agents is not None and len(episodes):
         stored = set(episodes["agent"])
         agents = [a for a in agents if a in stored] + sorted(stored - set(agents))

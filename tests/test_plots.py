@@ -223,12 +223,32 @@ def test_write_sweep_figures_writes_png_and_svg(sweep, tmp_path):
 
 def test_plot_command_writes_figures_and_the_report(sweep, tmp_path, capsys):
     out, _ = sweep
+    assert main(["plot", str(out)]) == 0  # the whole sweep: OUT/figures and OUT/report.html
+    printed = capsys.readouterr().out.split()
+    assert str(out / "report.html") in printed and str(out / "figures" / "metrics.png") in printed
+    own = {p: p.read_bytes() for p in [out / "report.html", *(out / "figures").iterdir()]}
+    assert "yolov8-aot-m1" in own[out / "report.html"].decode().split("<h2>")[1]  # its summary
+
     figs = tmp_path / "chosen"
     argv = ["plot", str(out), "--agents", "oracle,binary-t075", "--objects-range", "15:30"]
     assert main([*argv, "--out-dir", str(figs)]) == 0
     printed = capsys.readouterr().out.split()
-    assert str(out / "report.html") in printed
+    assert str(figs / "report.html") in printed and str(out / "report.html") not in printed
     assert {p.name for p in figs.iterdir()} >= {"safety_efficiency.png", "safe_mission.svg"}
+    subset = (figs / "report.html").read_text()
+    assert "binary-t075" in subset and "yolov8-aot-m1" not in subset.split("<h2>")[1]
+    # the sweep's own report and figures are untouched
+    assert {p: p.read_bytes() for p in own} == own
+
+
+def test_a_subset_without_out_dir_is_refused_and_writes_nothing(sweep, capsys):
+    out, _ = sweep
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    for extra in (["--agents", "oracle"], ["--objects-range", "15:30"]):
+        assert main(["plot", str(out), *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--out-dir" in err[0]
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before
 
 
 @pytest.mark.parametrize(
@@ -239,9 +259,9 @@ def test_plot_command_writes_figures_and_the_report(sweep, tmp_path, capsys):
         (["--agents", "nobody"], "nobody"),
     ],
 )
-def test_plot_command_errors_are_one_line(sweep, extra, needle, capsys):
+def test_plot_command_errors_are_one_line(sweep, extra, needle, capsys, tmp_path):
     out, _ = sweep
-    assert main(["plot", str(out), *extra]) == 2
+    assert main(["plot", str(out), *extra, "--out-dir", str(tmp_path / "figs")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
 

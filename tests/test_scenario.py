@@ -41,6 +41,7 @@ MALFORMED = {
     "bad_section_not_table": ("drone", "expected a table"),
     "bad_radius_range": ("world.radius_range_m", "0 < lo <= hi"),
     "bad_nan": ("perception.range_m", "got nan"),
+    "bad_goal_at_start": ("world.goal_m", "farther than world.goal_radius_m"),
 }
 
 
@@ -143,7 +144,8 @@ def test_overrides_narrow_and_widen_the_grid():
 @pytest.mark.parametrize(
     ("overrides", "needle"),
     [
-        ({"agents": ["oracle", "nobody"]}, "--agents: nobody not in"),
+        ({"agents": ["oracle", "nobody"]}, "--agents: 'nobody' is neither an agent of"),
+        ({"agents": ["oracle", "missing.toml"]}, "--agents: missing.toml: "),
         ({"agents": ["oracle", "oracle"]}, "--agents: expected one or more distinct"),
         ({"agents": []}, "--agents: expected one or more distinct"),
         ({"objects": [15, 15]}, "--objects: expected distinct"),

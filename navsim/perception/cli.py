@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from navsim.argtypes import non_negative_int, positive_float
-from navsim.cli import EXIT_USAGE, UsageError
+from navsim.cli import EXIT_USAGE, UsageError, check_output
 from navsim.config import TRUE_CLASSES
+from navsim.outputs import check_output_file
 from navsim.perception import library
 from navsim.perception.detections import (
     DEFAULT_BOOTSTRAP,
@@ -170,6 +171,11 @@ def _list(args: argparse.Namespace) -> int:
         print(f"{title}:" + ("" if members else " none"))
         for entry in members:
             print(f"  {entry.name:<{width}}  {_summary(entry)}")
+    if library.USER_MODELS_ENV in os.environ:
+        for folder in library.user_dirs():
+            if not folder.is_dir():
+                problem = "is not a folder" if folder.exists() else "does not exist"
+                print(f"  {library.USER_MODELS_ENV}: {folder} {problem}: no models read from it")
     return 0
 
 
@@ -288,8 +294,7 @@ def _from_detections(args: argparse.Namespace) -> int:
         )
     if out.exists() and not args.force:
         raise UsageError(f"{prefix}: --out: {args.out} exists, expected a new file (or --force)")
-    if not out.parent.is_dir():
-        raise UsageError(f"{prefix}: --out: folder {out.parent} does not exist")
+    check_output(check_output_file, f"{prefix}: --out", out, (".toml",))
     if args.prior is not None and args.sample != "dirichlet":
         raise UsageError(f"{prefix}: --prior: only meaningful with --sample dirichlet")
     if args.novelty_recall is not None:
@@ -331,6 +336,13 @@ def _from_detections(args: argparse.Namespace) -> int:
         write_model_file(out, text)
     except ModelFileError as exc:
         raise UsageError(str(exc)) from None
+    taken = {e.name: e.origin for e in library.catalogue() if e.origin != "user"}
+    if name in taken:
+        print(
+            f"{prefix}: warning: {name!r} is also the name of a {taken[name]} model, which that "
+            f"name keeps meaning: use this model by its path, {out} (or rebuild it with --name)",
+            file=sys.stderr,
+        )
     recall = (
         ""
         if result.novelty_recall is None
