@@ -253,7 +253,9 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.backend == "dask" and args.episode_timeout is not None:
         raise UsageError("navsim sweep: --episode-timeout: needs --backend loky (local workers)")
     if args.resume and args.out:
-        raise UsageError("navsim sweep: --resume picks the folder itself: give it or --out")
+        raise UsageError(
+            "navsim sweep: --resume and --out: give one (--resume picks the folder itself)"
+        )
     try:
         spec = load_scenario(args.scenario or DEFAULT_SCENARIO)
         spec = with_overrides(
@@ -283,8 +285,9 @@ def _sweep(args: argparse.Namespace) -> int:
     from navsim.interrupts import StopOnInterrupt, resume_command
 
     resume = resume_command(args.argv, out, drop=("--resume", "--recompute"))
+    below_bar = "" if args.no_progress else "\n"  # the progress bar's line has no newline
     guard = StopOnInterrupt(
-        notice="navsim sweep: stopping (every finished episode is kept in the store)",
+        notice=f"{below_bar}navsim sweep: stopping (every finished episode is kept in the store)",
         again="navsim sweep: still stopping: closing the store",
     )
     with guard:

@@ -272,7 +272,7 @@ def test_resume_continues_the_newest_folder_of_the_scenario(tmp_path, monkeypatc
     ("extra", "needle"),
     [
         (["--resume"], "--resume: no folder in results/ holds results of 'small'"),
-        (["--resume", "--out", "x"], "--resume picks the folder itself"),
+        (["--resume", "--out", "x"], "--resume and --out: give one"),
     ],
 )
 def test_resume_refusals_are_one_line(extra, needle, tmp_path, monkeypatch, capsys):
