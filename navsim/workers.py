@@ -162,6 +162,9 @@ class _Worker:
         return self.process.exitcode
 
 
+_PENDING = object()
+"""What ``WorkerPool._collect`` returns for a task without an outcome yet (None is a result)."""
+
 _spare: list[_Worker] = []
 """Idle workers of closed pools, for the next pool."""
 
@@ -233,15 +236,21 @@ class WorkerPool:
         while queue or any(w.task is not None for w in self._workers):
             while queue and len(self._workers) < self._n_workers:
                 self._workers.append(_take_worker(self._function))
-            for worker in self._workers:
+            for worker in list(self._workers):
                 if worker.task is None and queue:
-                    worker.give(*queue.popleft())
+                    key, arguments = queue.popleft()
+                    try:
+                        worker.give(key, arguments)
+                    except OSError:  # it died while idle: the task never reached it
+                        yield key, self._lost(worker)
             busy = [w for w in self._workers if w.task is not None]
+            if not busy:
+                continue
             waitables = [w.conn for w in busy] + [w.process.sentinel for w in busy]
             ready = set(connection.wait(waitables, timeout=self._wait_s(busy)))
             for worker in busy:
                 outcome = self._collect(worker, ready)
-                if outcome is not None:
+                if outcome is not _PENDING:
                     key, worker.task = worker.task, None
                     yield key, outcome
 
@@ -251,8 +260,8 @@ class WorkerPool:
             return None
         return max(0.0, min(clocks) + self._timeout_s - time.monotonic())
 
-    def _collect(self, worker: _Worker, ready: set) -> object | None:
-        """The outcome of ``worker``'s task if it has one now, else None.
+    def _collect(self, worker: _Worker, ready: set) -> object:
+        """The outcome of ``worker``'s task if it has one now, else ``_PENDING``.
 
         A worker that died or passed the time limit is retired (a new one starts when there is
         work for it).
@@ -274,7 +283,7 @@ class WorkerPool:
         if overdue:
             self._retire(worker)
             return Lost(f"ran past the episode time limit of {self._timeout_s:g} s", True)
-        return None
+        return _PENDING
 
     def _lost(self, worker: _Worker) -> Lost:
         return Lost(f"the worker process running it {describe_exit(self._retire(worker))}")

@@ -24,6 +24,7 @@ def run(tasks, n_workers=2, timeout_s=None):
 def test_results_are_the_functions_values_by_key():
     tasks = [(k, (math.sqrt, float(k * k))) for k in range(12)]
     assert run(tasks, n_workers=3) == {k: float(k) for k in range(12)}
+    assert run([("none", (time.sleep, 0.0))]) == {"none": None}  # None is a result too
 
 
 def test_a_worker_killed_by_a_signal_costs_only_its_task():
