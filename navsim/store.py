@@ -124,9 +124,7 @@ def read_manifest(folder: str | Path) -> dict[str, str] | None:
         finally:
             db.close()
     except sqlite3.Error as exc:
-        raise StoreMismatch(
-            f"{path}: not a navsim results store ({exc}): choose another --out"
-        ) from None
+        raise StoreMismatch(f"{path}: not a navsim results store ({exc})") from None
 
 
 def check_folder(
@@ -154,7 +152,10 @@ def check_folder(
             ``recompute``).
     """
     folder = Path(folder)
-    manifest = read_manifest(folder)
+    try:
+        manifest = read_manifest(folder)
+    except StoreMismatch as exc:
+        raise StoreMismatch(f"{exc}: choose another --out") from None
     held = None if manifest is None else manifest.get("scenario_hash")
     if held is None:
         return
