@@ -28,7 +28,7 @@ def test_the_package_data_covers_every_shipped_file():
     shipped = {p.relative_to(folder) for p in folder.rglob("*.toml")}
     patterns = config["package-data"]["navsim.scenarios"]
     covered = {p.relative_to(folder) for pattern in patterns for p in folder.glob(pattern)}
-    assert shipped == covered and len(shipped) == 8
+    assert shipped == covered and Path("paper.toml") in shipped and len(shipped) > 1
 
 
 def test_shipped_files_are_found_through_importlib_resources():

@@ -2,7 +2,7 @@
 
 One model per file. The format (every key at the top level or in the named table, no others)::
 
-    name = "yolov8-aot-m1"              # equals the file's stem; keys the agent's random streams
+    name = "yolov8-aot-m1"              # equals the file's stem (and names an agent using it)
     description = "one line"
     labels = ["id", "ood", "bg"]        # three-way, or ["object", "none"] (two-class)
     sample = "fixed"                    # optional: "fixed" (default) or "dirichlet" (needs counts)
