@@ -120,7 +120,8 @@ def sweep_until_halfwidth(
         block: seeds added per block (>= 1).
         max_seeds: stop at this many seeds even if an interval is still wider.
         on_block: called after each block with (seed count, ``halfwidths`` table).
-        **sweep_options: passed to ``run_sweep`` (jobs, backend, scheduler, progress, command).
+        **sweep_options: passed to ``run_sweep`` (jobs, backend, scheduler, progress, command,
+            episode_timeout_s, recompute); ``recompute`` applies to the first block only.
 
     Returns:
         The combined outcome. It stops early, without deciding, when a block is interrupted
@@ -136,12 +137,15 @@ def sweep_until_halfwidth(
     if metric not in HALFWIDTH_METRICS:
         raise ValueError(f"metric must be one of {', '.join(HALFWIDTH_METRICS)}, got {metric!r}")
     seeds = min(block, max_seeds)
-    ran = errors = 0
+    ran = errors = crashed = timed_out = 0
     elapsed = 0.0
     while True:
         outcome = run_sweep(with_overrides(spec, seeds=seeds), folder, **sweep_options)
+        sweep_options["recompute"] = False  # the first block cleared the store, if asked
         earlier, ran = ran, ran + outcome.ran
         errors += outcome.errors
+        crashed += outcome.crashed
+        timed_out += outcome.timed_out
         elapsed += outcome.elapsed_s
         result = SeedsOutcome(
             total=outcome.total,
@@ -150,6 +154,9 @@ def sweep_until_halfwidth(
             errors=errors,
             elapsed_s=elapsed,
             interrupted=outcome.interrupted,
+            workers=outcome.workers,
+            crashed=crashed,
+            timed_out=timed_out,
             seeds=seeds,
         )
         if outcome.interrupted or outcome.errors:

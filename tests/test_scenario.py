@@ -58,6 +58,7 @@ MALFORMED = {
     "bad_agent_detection": ("agents.weak.detection.ood", "1.5, expected a probability"),
     "bad_agent_key": ("agents.narrow.sensor", "unknown key"),
     "bad_agent_no_model": ("agents.narrow.model", "expected a model name or path, got None"),
+    "bad_goal_at_start": ("world.goal_m", "farther than world.goal_radius_m"),
 }
 
 
@@ -172,7 +173,8 @@ def test_overrides_narrow_and_widen_the_grid():
 @pytest.mark.parametrize(
     ("overrides", "needle"),
     [
-        ({"agents": ["oracle", "nobody"]}, "--agents: nobody not in"),
+        ({"agents": ["oracle", "nobody"]}, "--agents: 'nobody' is neither an agent of"),
+        ({"agents": ["oracle", "missing.toml"]}, "--agents: missing.toml: "),
         ({"agents": ["oracle", "oracle"]}, "--agents: expected one or more distinct"),
         ({"agents": []}, "--agents: expected one or more distinct"),
         ({"objects": [15, 15]}, "--objects: expected distinct"),

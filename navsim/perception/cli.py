@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from navsim.argtypes import non_negative_int, positive_float
-from navsim.cli import EXIT_USAGE, UsageError
+from navsim.cli import EXIT_USAGE, UsageError, check_output
 from navsim.config import TRUE_CLASSES
+from navsim.outputs import check_output_file
 from navsim.perception import library
 from navsim.perception.detections import (
     DEFAULT_BOOTSTRAP,
@@ -243,6 +244,11 @@ def _list(args: argparse.Namespace) -> int:
         print(f"{title}:" + ("" if members else " none"))
         for entry in members:
             print(f"  {entry.name:<{width}}  {_summary(entry)}")
+    if library.USER_MODELS_ENV in os.environ:
+        for folder in library.user_dirs():
+            if not folder.is_dir():
+                problem = "is not a folder" if folder.exists() else "does not exist"
+                print(f"  {library.USER_MODELS_ENV}: {folder} {problem}: no models read from it")
     return 0
 
 
@@ -456,6 +462,13 @@ def _from_detections(args: argparse.Namespace) -> int:
         write_model_file(out, text)
     except ModelFileError as exc:
         raise UsageError(str(exc)) from None
+    taken = {e.name: e.origin for e in library.catalogue() if e.origin != "user"}
+    if name in taken:
+        print(
+            f"{prefix}: warning: {name!r} is also the name of a {taken[name]} model, which that "
+            f"name keeps meaning: use this model by its path, {out} (or rebuild it with --name)",
+            file=sys.stderr,
+        )
     recall = (
         ""
         if result.novelty_recall is None
@@ -483,8 +496,7 @@ def _checked_out(text: str, name: str, force: bool, prefix: str) -> None:
         )
     if out.exists() and not force:
         raise UsageError(f"{prefix}: --out: {text} exists, expected a new file (or --force)")
-    if not out.parent.is_dir():
-        raise UsageError(f"{prefix}: --out: folder {out.parent} does not exist")
+    check_output(check_output_file, f"{prefix}: --out", out, (".toml",))
 
 
 def _collapse(args: argparse.Namespace) -> int:
