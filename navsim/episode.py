@@ -271,6 +271,7 @@ def run_episode(
                 occupancy, position, goal, centres,
                 goal_radius_m=scenario.world.goal_radius_m,
                 escape_weight=planner_cfg.escape_weight, max_expansions=budget,
+                tracking_allowance_m=planner_cfg.body_allowance_m,
             )  # fmt: skip
             planner_s += time.perf_counter() - tic
             replans += 1

@@ -44,6 +44,7 @@ def plan_path(
     goal_radius_m: float = 0.0,
     escape_weight: float = 2.0,
     max_expansions: int | None = None,
+    tracking_allowance_m: float = 0.0,
 ) -> Plan | None:
     """Plan from ``position_m`` to ``goal_m`` under the current occupancy, or None if no path.
 
@@ -57,7 +58,9 @@ def plan_path(
     drone's actual position, by the exit that makes the whole path cheapest (``plan_through``;
     each step through a blocked cell costs ``escape_weight`` times its length). It first tries
     ways out through cells whose centres keep half the margin from every believed zone
-    (``Occupancy.core_blocked``) and whose first segment goes deeper into no zone. A drone
+    (``Occupancy.core_blocked``) and whose first segment goes deeper into no zone grown by
+    ``tracking_allowance_m`` (so a drone close outside a zone heads away from it, leaving its
+    tracker room). A drone
     inside believed zones (a label changed around it) may then cross those zones, and only
     those, on its way out: they are soft. Where no such way leads on to the goal it still
     leaves them for the nearest free cell (``reaches_goal`` False) and hovers there. A drone
@@ -91,8 +94,9 @@ def plan_path(
         result = astar(blocked, own, goal_cells, cell_m=grid.cell_m, max_expansions=max_expansions)
     else:
         result, reaches_goal = _way_out(
-            occupancy, position, centres_m, goal_cells, escape_weight, max_expansions
-        )
+            occupancy, position, centres_m, goal_cells, escape_weight, max_expansions,
+            tracking_allowance_m,
+        )  # fmt: skip
     if result is None:
         return None
     points = np.vstack([position, grid.centres_of(result.path)])
@@ -123,6 +127,7 @@ def _way_out(
     goal_cells: np.ndarray,
     escape_weight: float,
     max_expansions: int | None,
+    allowance_m: float,
 ) -> tuple[PlanResult | None, bool]:
     """The grid path of a drone in a blocked cell (see ``plan_path``); True if it reaches the goal.
 
@@ -136,10 +141,10 @@ def _way_out(
     with np.errstate(invalid="ignore"):
         holding = np.flatnonzero(np.linalg.norm(centres - position, axis=1) < zones)
     body = occupancy.body_blocked
-    strict = (occupancy.core_blocked | body, zones)
+    strict = (occupancy.core_blocked | body, zones + allowance_m)
     tiers = [strict]
     if holding.size:
-        others = zones.copy()
+        others = zones + allowance_m
         others[holding] = np.nan
         tiers.append((occupancy.core_blocked_except(holding) | body, others))
     starts = []
