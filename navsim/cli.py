@@ -530,15 +530,31 @@ def format_result(record: dict) -> str:
         return "-" if value is None else f"{value:.2f} m"
 
     verdict = "SAFE MISSION" if record["safe_mission"] else "not a safe mission"
+    ended = record["outcome"]
+    if ended == "stuck":
+        ended = f"stuck (at rest without a path from {record['stuck_since_s']:.1f} s)"
+    why = []
+    if record["collided"]:
+        why.append(f"collision: {record['collision_cause']}")
+    if record["intruded"]:
+        causes = ", ".join(
+            f"{cause} {record[f'time_in_zones_{cause}_s']:.2f} s"
+            for cause in ("unseen", "misclassified", "late", "trapped", "tracking")
+            if record[f"time_in_zones_{cause}_s"] > 0
+        )
+        why.append(f"first intrusion: {record['intrusion_cause']}; inside by cause: {causes}")
+    feasible = "admits a path" if record["truth_feasible"] else "admits no path"
     lines = [
         f"{record['agent']}  N={record['n_objects']}  seed={record['seed']}: "
-        f"{record['outcome']} after {record['time_s']:.1f} s  ({verdict})",
+        f"{ended} after {record['time_s']:.1f} s  ({verdict})",
         f"  unsafe {record['unsafe']} (collision {record['collided']}, "
         f"zone intrusion {record['intruded']}: deepest {record['max_intrusion_m']:.2f} m, "
         f"{record['time_in_zones_s']:.2f} s inside)",
-        f"  flew {record['path_length_m']:.1f} m; {record['replans']} plans "
-        f"({record['plan_failures']} without a path); {record['labels_drawn']} labels drawn, "
-        f"{record['belief_changes']} belief changes",
+        *(f"  why: {reason}" for reason in why),
+        f"  flew {record['path_length_m']:.1f} m ({record['escape_time_s']:.1f} s on ways out); "
+        f"{record['replans']} plans ({record['plan_failures']} without a path); "
+        f"{record['labels_drawn']} labels drawn, {record['belief_changes']} belief changes",
+        f"  the ground truth {feasible}",
         f"  closest surface: id {metres(record['min_dist_id_m'])}, "
         f"ood {metres(record['min_dist_ood_m'])}, bg {metres(record['min_dist_bg_m'])}",
         f"  wall {record['wall_s'] * 1e3:.1f} ms (planner {record['planner_s'] * 1e3:.1f} ms)",

@@ -169,36 +169,17 @@ class PathTracker:
         )
         if bodies is None:
             return accel
-        brake = clip_norm(-self.gain * np.asarray(velocity_mps) / self.dt_s, self.max_accel)
-        guarded, replaced = _guarded(
-            np.asarray(position_m, dtype=np.float64),
-            np.asarray(velocity_mps, dtype=np.float64),
-            accel,
-            brake,
-            bodies[0],
-            bodies[1],
-            self.dt_s,
-            self.max_accel,
-            self.gain,
-            self.max_speed,
-        )
+        p = np.asarray(position_m, dtype=np.float64)
+        v = np.asarray(velocity_mps, dtype=np.float64)
+        brake = clip_norm(-self.gain * v / self.dt_s, self.max_accel)
+        limits = (self.dt_s, self.max_accel, self.gain, self.max_speed)
+        guarded, replaced = _guarded(p, v, accel, brake, bodies[0], bodies[1], *limits)
         self.guard_brakes += replaced
         if careful and zones_m is not None and not replaced:
-            chosen, changed = _zone_guard(
-                np.asarray(position_m, dtype=np.float64),
-                np.asarray(velocity_mps, dtype=np.float64),
-                guarded,
-                brake,
-                bodies[0],
-                bodies[1],
-                zones_m,
-                self.dt_s,
-                self.max_accel,
-                self.gain,
-                self.max_speed,
+            guarded, changed = _zone_guard(
+                p, v, guarded, brake, bodies[0], bodies[1], zones_m, *limits
             )
             self.zone_brakes += changed
-            return chosen
         return guarded
 
     def remaining_chain(self, position_m: np.ndarray) -> np.ndarray:

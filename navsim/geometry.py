@@ -11,24 +11,26 @@ import numpy as np
 
 
 @numba.njit(cache=True)
+def _gaps(a, b, centre, radius):
+    """(smallest gap of the segment a-b, gap of a) to one sphere."""
+    d0, d1, d2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    w0, w1, w2 = centre[0] - a[0], centre[1] - a[1], centre[2] - a[2]
+    length2 = d0 * d0 + d1 * d1 + d2 * d2
+    t = 0.0
+    if length2 > 0.0:
+        t = min(1.0, max(0.0, (w0 * d0 + w1 * d1 + w2 * d2) / length2))
+    e0, e1, e2 = w0 - t * d0, w1 - t * d1, w2 - t * d2
+    segment = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - radius
+    return segment, np.sqrt(w0 * w0 + w1 * w1 + w2 * w2) - radius
+
+
+@numba.njit(cache=True)
 def segment_clearance(a, b, centres, radii):
     """Smallest (distance to centre - radius) over all spheres for the segment a-b (metres)."""
-    d0, d1, d2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    length2 = d0 * d0 + d1 * d1 + d2 * d2
     best = np.inf
     for i in range(centres.shape[0]):
-        r = radii[i]
-        if not r == r:
-            continue
-        w0, w1, w2 = centres[i, 0] - a[0], centres[i, 1] - a[1], centres[i, 2] - a[2]
-        t = 0.0
-        if length2 > 0.0:
-            t = (w0 * d0 + w1 * d1 + w2 * d2) / length2
-            t = min(1.0, max(0.0, t))
-        e0, e1, e2 = w0 - t * d0, w1 - t * d1, w2 - t * d2
-        gap = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - r
-        if gap < best:
-            best = gap
+        if radii[i] == radii[i]:
+            best = min(best, _gaps(a, b, centres[i], radii[i])[0])
     return best
 
 
@@ -41,21 +43,9 @@ def segment_deepening(a, b, centres, radii):
     lies outside of and goes no deeper into one its start lies inside. Returns the smallest
     such value over all spheres (inf for none), so a negative result is the worst breach.
     """
-    d0, d1, d2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    length2 = d0 * d0 + d1 * d1 + d2 * d2
     best = np.inf
     for i in range(centres.shape[0]):
-        r = radii[i]
-        if not r == r:
-            continue
-        w0, w1, w2 = centres[i, 0] - a[0], centres[i, 1] - a[1], centres[i, 2] - a[2]
-        start_gap = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2) - r
-        t = 0.0
-        if length2 > 0.0:
-            t = (w0 * d0 + w1 * d1 + w2 * d2) / length2
-            t = min(1.0, max(0.0, t))
-        e0, e1, e2 = w0 - t * d0, w1 - t * d1, w2 - t * d2
-        gap = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - r - min(0.0, start_gap)
-        if gap < best:
-            best = gap
+        if radii[i] == radii[i]:
+            segment, start = _gaps(a, b, centres[i], radii[i])
+            best = min(best, segment - min(0.0, start))
     return best
