@@ -24,13 +24,15 @@ sphere (already a collision) sees nothing past it.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import mujoco
 import numba
 import numpy as np
 
-from navsim.physics import OBSTACLE_GEOM_GROUP
 from navsim.world import BG, World
+
+if TYPE_CHECKING:
+    import mujoco
 
 
 class Heading:
@@ -159,6 +161,10 @@ def mujoco_line_of_sight(
     Returns:
         (len(targets),) bool, True where the object is in line of sight.
     """
+    import mujoco  # here, not at import: rendering must choose MUJOCO_GL before mujoco loads
+
+    from navsim.physics import OBSTACLE_GEOM_GROUP
+
     mask = np.zeros(mujoco.mjNGROUP, dtype=np.uint8)
     mask[OBSTACLE_GEOM_GROUP] = 1
     hidden_group = mujoco.mjNGROUP - 1
