@@ -17,8 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from navsim.scenario import DEFAULT_SCENARIO, load_scenario, with_overrides
-from navsim.sweep import run_sweep
+from navsim.study.scenario import DEFAULT_SCENARIO, load_scenario, with_overrides
+from navsim.study.sweep import run_sweep
 
 
 def main() -> None:

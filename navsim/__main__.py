@@ -2,6 +2,6 @@
 
 import sys
 
-from navsim.cli import main
+from navsim.cli.main import main
 
 sys.exit(main())

@@ -92,7 +92,7 @@ class DroneConfig:
 HASH_OMIT_AT_DEFAULT = "hash_omit_at_default"
 """Field metadata key: a field added after results were first stored, whose default reproduces
 the behaviour from before it existed. At that default the scenario's content hash leaves it
-out, so stores of the same simulation stay valid (``navsim.scenario.ScenarioFile``)."""
+out, so stores of the same simulation stay valid (``navsim.study.scenario.ScenarioFile``)."""
 
 
 def _opt_in(default: object) -> object:

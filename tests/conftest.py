@@ -1,8 +1,16 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from navsim.config import Scenario, WorldConfig
 from navsim.world import BG, ID, OOD, World
+
+TESTS = Path(__file__).parent
+SCENARIO_CORPUS = TESTS / "scenarios"
+"""Scenario files of the tests: the malformed corpus, small.toml and the models they use."""
+SMALL = SCENARIO_CORPUS / "small.toml"
+FIXTURES = TESTS / "fixtures"
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from navsim.agents import Agent
-from navsim.cli import main
+from navsim.cli.main import main
 from navsim.config import PerceptionConfig, Scenario
 from navsim.episode import Trace, run_episode
 from navsim.perception.model import three_way
@@ -154,7 +154,7 @@ def test_an_agents_own_sensor_flies_as_the_scenarios_would():
 def test_the_sensing_study_runs(tmp_path, capsys):
     import pandas as pd
 
-    from navsim.scenario import SCENARIO_DIR
+    from navsim.study.scenario import SCENARIO_DIR
 
     out = tmp_path / "out"
     argv = ["sweep", str(SCENARIO_DIR / "sensing.toml"), "--objects", "30", "--seeds", "1"]

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import navsim
 from navsim.perception.library import SHIPPED_DIR
-from navsim.scenario import DEFAULT_SCENARIO, SCENARIO_DIR
+from navsim.study.scenario import DEFAULT_SCENARIO, SCENARIO_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 

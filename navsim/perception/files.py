@@ -77,7 +77,7 @@ LABEL_SETS: dict[str, tuple[str, ...]] = {
     "three-way": THREE_WAY_LABELS,
     "two-class": TWO_CLASS_LABELS,
 }
-"""The label sets a model may use (DESIGN section 5), by kind."""
+"""The label sets a model may use (docs/design.md, section 5), by kind."""
 
 TOP_LEVEL_KEYS: tuple[str, ...] = (
     "name",

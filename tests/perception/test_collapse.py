@@ -6,7 +6,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from navsim.cli import main
+from navsim.cli.main import main
 from navsim.perception.collapse import collapse
 from navsim.perception.files import read_model_file
 from navsim.perception.library import SHIPPED_DIR

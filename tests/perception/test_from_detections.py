@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from navsim.cli import main
+from navsim.cli.main import main
 from navsim.perception.detections import (
     DetectionTableError,
     NoveltyRecall,

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from navsim.cli import main
+from navsim.cli.main import main
 from navsim.perception.files import (
     ModelFileError,
     format_model_file,

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from navsim.agents import resolve_agent
-from navsim.cli import main
+from navsim.cli.main import main
 from navsim.perception import library
 from navsim.perception.files import read_model_file
 from navsim.perception.library import SHIPPED_DIR, catalogue, resolve_model

@@ -231,7 +231,7 @@ def test_ompl_output_does_not_reach_the_terminal():
     command = run_quietly(
         """
         import sys
-        from navsim.cli import main
+        from navsim.cli.main import main
         sys.exit(main(["check-planner", "--worlds", "1", "--objects", "15", "--time-limit",
                        "0.2", "--json"]))
         """
@@ -249,7 +249,7 @@ def test_without_ompl_the_command_says_what_to_install_and_navsim_still_imports(
         import sys
         sys.modules["ompl"] = None  # makes `import ompl` raise ImportError
         import navsim.episode, navsim.planner.check
-        from navsim.cli import main
+        from navsim.cli.main import main
         sys.exit(main(["check-planner", "--worlds", "1"]))
         """
     )
@@ -259,7 +259,7 @@ def test_without_ompl_the_command_says_what_to_install_and_navsim_still_imports(
 
 
 def test_check_planner_prints_a_table_and_passes(capsys):
-    from navsim.cli import main
+    from navsim.cli.main import main
 
     assert main(["check-planner", "--worlds", "2", "--objects", "0", "--time-limit", "0.2"]) == 0
     out = capsys.readouterr().out.splitlines()
@@ -279,7 +279,7 @@ def test_check_planner_prints_a_table_and_passes(capsys):
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(argv, needle, capsys):
-    from navsim.cli import main
+    from navsim.cli.main import main
 
     assert main(["check-planner", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -1,0 +1,78 @@
+"""What every ``navsim`` subcommand shares: the usage error, exit codes, argument types.
+
+Each argument type rejects bad input in one line; a ``UsageError`` is printed as one line and
+ends the command with ``EXIT_USAGE``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one line, exit code 2."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and raise instead of exiting."""
+
+    def error(self, message: str) -> None:  # noqa: D102
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def check_output(check, *args) -> object:
+    """Run an output check of ``navsim.cli.outputs``; its refusal becomes a UsageError."""
+    from navsim.cli.outputs import OutputError
+
+    try:
+        return check(*args)
+    except OutputError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def non_negative_int(text: str) -> int:
+    """An integer >= 0 (seeds, object counts)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (job counts, seed counts, frames)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (seconds, priors)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+def int_list(text: str) -> list[int]:
+    """Comma-separated integers >= 0, e.g. ``15,30,60``."""
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        values = []
+    if not values or any(v < 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
+    return values

@@ -1,0 +1,340 @@
+"""OUT/report.html: a sweep as one self-contained page, to share as a single file.
+
+The page holds the scenario (its name, description and full text), the store's manifest
+(command, times, package versions), the summary table with its 95% intervals, why missions
+ended and were unsafe, the paired comparisons of every agent against the baseline and the
+``compare_to`` agents (``navsim.study.compare``), every sweep figure inlined as a base64 PNG
+(no file, font or script is fetched), and the episodes that failed, if any.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import math
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+
+import pandas as pd
+from matplotlib.figure import Figure
+
+from navsim.figures.sweep import PLANE_RANGE, PNG_DPI, UPPER_BOUND, sweep_figures
+from navsim.study.compare import FAMILY_ALPHA, families, format_p, sweep_data_comparisons
+from navsim.study.results import read_sweep
+
+REPORT_NAME = "report.html"
+
+CAPTIONS = {
+    "safety_efficiency": (
+        "Safety/efficiency plane over N = {lo}..{hi}: unsafe rate (collision or true-zone "
+        "intrusion) against completion rate, one marker per agent and N, marker area growing "
+        "with N, 95% Wilson intervals both ways; the ideal corner is bottom right."
+    ),
+    "safe_mission": (
+        "Safe-mission rate (completed and never unsafe) against N, 95% Wilson bands; the "
+        "oracle (dashed) is the upper bound. Shaded densities: no world's ground truth admits "
+        "a path, so no agent can complete a safe mission there."
+    ),
+    "unsafe_causes": (
+        "Why missions were unsafe: per agent and N the unsafe rate, split by the cause of the "
+        "collision where there was one, else of the first intrusion into a true zone (what the "
+        "agent believed about the object at that moment)."
+    ),
+    "metrics": (
+        "Completion rate and unsafe rate against N (95% Wilson bands), the median "
+        "completion time of completed episodes (95% bootstrap intervals), SPL (success "
+        "weighted by path length) and SCT (success weighted by completion time: completed x "
+        "T* / max(T, T*), T* the fastest completion along the ground-truth path)."
+    ),
+}
+
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
+h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 1.6em; }
+table { border-collapse: collapse; font-size: 0.85em; }
+th, td { border: 1px solid #ccc; padding: 3px 7px; text-align: right; }
+th { background: #f2f2f2; } td.agent, th.agent { text-align: left; }
+figure { margin: 1.2em 0; } figure img { max-width: 100%; border: 1px solid #eee; }
+figcaption { font-size: 0.85em; color: #555; max-width: 900px; }
+pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; font-size: 0.8em; }
+dl { display: grid; grid-template-columns: max-content auto; gap: 2px 12px; font-size: 0.85em; }
+dt { font-weight: 600; } dd { margin: 0; }
+"""
+
+
+def figure_png_base64(fig: Figure) -> str:
+    """The figure as a base64-encoded PNG (150 dpi)."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=PNG_DPI)
+    return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def _number(value: object, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "&ndash;"
+    return f"{value:.{digits}f}"
+
+
+def _interval(row: pd.Series, name: str, value_column: str, digits: int = 2) -> str:
+    value = row[value_column]
+    if isinstance(value, float) and math.isnan(value):
+        return "&ndash;"
+    lo, hi = row[f"{name}_lo"], row[f"{name}_hi"]
+    if isinstance(lo, float) and math.isnan(lo):
+        return _number(value, digits)
+    return f"{value:.{digits}f} <small>[{lo:.{digits}f}, {hi:.{digits}f}]</small>"
+
+
+def summary_table_html(summary: pd.DataFrame) -> str:
+    """The summary as an HTML table: rates and median time with their 95% intervals."""
+    if summary.empty:
+        return "<p>No finished episodes yet.</p>"
+    head = (
+        '<tr><th class="agent">agent</th><th>N</th><th>episodes</th><th>completion</th>'
+        "<th>unsafe</th><th>collision</th><th>safe mission</th><th>median time (s)</th>"
+        "<th>relative time</th><th>SPL</th><th>SCT</th></tr>"
+    )
+    rows = []
+    for _, row in summary.iterrows():
+        cells = [
+            f'<td class="agent">{html.escape(str(row["agent"]))}</td>',
+            f"<td>{int(row['n_objects'])}</td>",
+            f"<td>{int(row['episodes'])}</td>",
+            *(
+                f"<td>{_interval(row, name, f'{name}_rate')}</td>"
+                for name in ("completion", "unsafe", "collision", "safe_mission")
+            ),
+            f"<td>{_interval(row, 'median_time', 'median_time_s', 1)}</td>",
+            f"<td>{_number(row.get('relative_time'))}</td>",
+            f"<td>{_number(row.get('spl'))}</td>",
+            f"<td>{_number(row.get('sct'))}</td>",
+        ]
+        rows.append(f"<tr>{''.join(cells)}</tr>")
+    return f"<table>\n<thead>{head}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"
+
+
+def causes_table_html(summary: pd.DataFrame) -> str:
+    """Why missions ended and why they were unsafe: feasibility, stuck / timeout, causes."""
+    from navsim.figures.sweep import UNSAFE_CAUSE_STYLE
+    from navsim.study.report import UNSAFE_CAUSES
+
+    if summary.empty:
+        return ""
+    head = (
+        '<tr><th class="agent">agent</th><th>N</th><th>feasible worlds</th><th>stuck</th>'
+        "<th>timeout</th><th>safe mission (feasible)</th><th>unsafe</th>"
+        + "".join(f"<th>{html.escape(UNSAFE_CAUSE_STYLE[c][0])}</th>" for c in UNSAFE_CAUSES)
+        + "<th>way-out share of flight</th></tr>"
+    )
+    rows = []
+    for _, row in summary.iterrows():
+        cells = [
+            f'<td class="agent">{html.escape(str(row["agent"]))}</td>',
+            f"<td>{int(row['n_objects'])}</td>",
+            f"<td>{int(row['feasible_worlds'])}/{int(row['episodes'])}</td>",
+            f"<td>{_interval(row, 'stuck', 'stuck_rate')}</td>",
+            f"<td>{_interval(row, 'timeout', 'timeout_rate')}</td>",
+            f"<td>{_interval(row, 'safe_mission_feasible', 'safe_mission_feasible_rate')}</td>",
+            f"<td>{_number(row['unsafe_rate'])}</td>",
+            *(f"<td>{_number(row[f'unsafe_{c}_rate'])}</td>" for c in UNSAFE_CAUSES),
+            f"<td>{_number(row['escape_share'])}</td>",
+        ]
+        rows.append(f"<tr>{''.join(cells)}</tr>")
+    return f"<table>\n<thead>{head}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"
+
+
+def comparisons_html(table: pd.DataFrame) -> str:
+    """The paired comparisons (``navsim.study.compare.sweep_comparisons``), one table per family."""
+    if table.empty:
+        return "<p>No reference agent (baseline or compare_to) to compare against.</p>"
+    blocks = []
+    for family, part in families(table):
+        metric = part["metric"].iloc[0]
+        time = metric == "time"
+        if time:
+            what = (
+                "median over the seeds both completed of B's completion time / A's, 95% "
+                "percentile-bootstrap interval; p: exact sign test"
+            )
+            head = ["B/A [95% CI]", "A median s", "B median s", "A slower", "B slower"]
+        else:
+            what = (
+                "B - A over the seeds both flew, 95% interval by Newcombe's hybrid score method "
+                "for paired proportions; p: exact McNemar test"
+            )
+            head = ["A", "B", "B - A [95% CI]", "A only", "B only"]
+        cells = "".join(f"<th>{html.escape(h)}</th>" for h in head)
+        header = (
+            f'<tr><th class="agent">agent A</th><th class="agent">agent B</th><th>N</th>'
+            f"<th>pairs</th>{cells}"
+            "<th>p</th><th>p (Holm)</th></tr>"
+        )
+        rows = []
+        for _, row in part.iterrows():
+            if time:
+                values = [
+                    f"{_number(row['ratio'])} <small>[{_number(row['ratio_lo'])}, "
+                    f"{_number(row['ratio_hi'])}]</small>",
+                    _number(row["a_median_s"], 1),
+                    _number(row["b_median_s"], 1),
+                ]
+            else:
+                values = [
+                    _number(row["a_rate"]),
+                    _number(row["b_rate"]),
+                    f"{row['diff']:+.2f} <small>[{row['diff_lo']:+.2f}, "
+                    f"{row['diff_hi']:+.2f}]</small>",
+                ]
+            values += [str(int(row["discordant_ab"])), str(int(row["discordant_ba"]))]
+            strong = row["p_holm"] < FAMILY_ALPHA
+            holm_text = format_p(row["p_holm"])
+            values += [format_p(row["p_value"]), f"<b>{holm_text}</b>" if strong else holm_text]
+            rows.append(
+                f'<tr><td class="agent">{html.escape(str(row["agent_a"]))}</td>'
+                f'<td class="agent">{html.escape(str(row["agent_b"]))}</td>'
+                f"<td>{int(row['n_objects'])}</td><td>{int(row['n_pairs'])}</td>"
+                + "".join(f"<td>{v}</td>" for v in values)
+                + "</tr>"
+            )
+        title = f"{metric}: {family}"
+        blocks.append(
+            f"<h3>{html.escape(title)}</h3>\n<p><small>{html.escape(what)}; Holm over the "
+            f"{len(part)} rows of this table (bold: below {FAMILY_ALPHA}).</small></p>\n"
+            f"<table>\n<thead>{header}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"
+        )
+    return "\n".join(blocks)
+
+
+def _manifest_html(manifest: dict[str, str], episodes: pd.DataFrame) -> str:
+    items = []
+    for key in (
+        "scenario_name",
+        "scenario_hash",
+        "command",
+        "created_at",
+        "started_at",
+        "finished_at",
+    ):
+        if manifest.get(key):
+            items.append((key.replace("_", " "), manifest[key]))
+    errors = int((episodes["status"] != "ok").sum()) if len(episodes) else 0
+    items.append(("episodes", f"{len(episodes) - errors} finished, {errors} failed"))
+    try:
+        versions = json.loads(manifest.get("versions", "{}"))
+        items.append(("versions", ", ".join(f"{k} {v}" for k, v in versions.items())))
+    except json.JSONDecodeError:
+        pass
+    body = "".join(f"<dt>{html.escape(k)}</dt><dd>{html.escape(str(v))}</dd>" for k, v in items)
+    return f"<dl>{body}</dl>"
+
+
+def _errors_html(episodes: pd.DataFrame) -> str:
+    if episodes.empty:
+        return ""
+    failed = episodes[episodes["status"] != "ok"]
+    if failed.empty:
+        return ""
+    items = []
+    for _, row in failed.iterrows():
+        lines = str(row.get("error") or "").strip().splitlines()
+        last = lines[-1] if lines else "unknown error"
+        items.append(
+            f"<li>{html.escape(str(row['agent']))} N={int(row['n_objects'])} "
+            f"seed={int(row['seed'])}: <code>{html.escape(last)}</code></li>"
+        )
+    return f"<h2>Failed episodes ({len(failed)})</h2>\n<ul>{''.join(items)}</ul>"
+
+
+def build_html_report(
+    out_folder: str | Path,
+    *,
+    agents: Sequence[str] | None = None,
+    objects_range: tuple[int, int] = PLANE_RANGE,
+) -> str:
+    """The report page of a sweep folder as one HTML string (figures drawn in memory).
+
+    Raises:
+        FileNotFoundError: where the folder holds no results store.
+        ValueError: for an agent the results do not hold.
+    """
+    data = read_sweep(out_folder)
+    manifest = data.manifest
+    text = manifest.get("scenario_text", "")
+    name = manifest.get("scenario_name") or Path(out_folder).name
+    try:
+        description = str(tomllib.loads(text).get("description", ""))
+    except tomllib.TOMLDecodeError:
+        description = ""
+    summary = data.summary
+    if agents is not None and not summary.empty:
+        summary = summary[summary["agent"].isin(agents)]
+    figures = sweep_figures(
+        data.summary,
+        agents=agents,
+        labels=data.labels,
+        objects_range=objects_range,
+        upper_bound=UPPER_BOUND,
+    )
+    comparisons = sweep_data_comparisons(data)
+    if agents is not None and not comparisons.empty:
+        comparisons = comparisons[comparisons["agent_b"].isin(agents)]
+    lo, hi = objects_range
+    blocks = []
+    for key, fig in figures.items():
+        caption = CAPTIONS[key].format(lo=lo, hi=hi)
+        blocks.append(
+            f'<figure id="{key}"><img alt="{html.escape(key)}" '
+            f'src="data:image/png;base64,{figure_png_base64(fig)}">'
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+        )
+    title = f"navsim sweep: {name}"
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{html.escape(title)}</title>",
+        f"<style>{_STYLE}</style></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+        f"<p>{html.escape(description)}</p>" if description else "",
+        _manifest_html(manifest, data.episodes),
+        "<h2>Summary (95% intervals over seeds)</h2>",
+        summary_table_html(summary),
+        "<h2>Why missions ended and why they were unsafe</h2>",
+        causes_table_html(summary),
+        "<h2>Paired comparisons (every agent at a seed flies the same world)</h2>",
+        comparisons_html(comparisons),
+        "<h2>Figures</h2>",
+        *blocks,
+        _errors_html(data.episodes),
+        "<h2>Scenario</h2>",
+        f"<pre>{html.escape(text)}</pre>",
+        "</body></html>",
+    ]
+    return "\n".join(p for p in parts if p) + "\n"
+
+
+def write_html_report(
+    out_folder: str | Path,
+    *,
+    agents: Sequence[str] | None = None,
+    objects_range: tuple[int, int] = PLANE_RANGE,
+    folder: str | Path | None = None,
+) -> Path:
+    """Write the report page (see ``build_html_report``) and return its path.
+
+    Args:
+        out_folder: the sweep folder whose store is read.
+        agents: agents to show (default: all).
+        objects_range: inclusive N range of the safety/efficiency plane.
+        folder: where ``report.html`` goes (default: ``out_folder``, the sweep's own report; a
+            report of a subset belongs next to that subset's figures instead).
+    """
+    page = build_html_report(out_folder, agents=agents, objects_range=objects_range)
+    path = Path(out_folder if folder is None else folder) / REPORT_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{REPORT_NAME}.tmp")
+    tmp.write_text(page, encoding="utf-8")
+    tmp.replace(path)
+    return path

@@ -1,0 +1,309 @@
+"""The sweep: agents x N x seeds, in parallel through joblib, into the results store.
+
+Every episode is a pure function of (scenario, agent, N, seed), so the table is the same for any
+worker count, backend or completion order. Episodes run in worker processes (local loky
+processes by default, ``navsim.study.workers``; or an existing Dask cluster through joblib); the
+parent writes each row to the store as soon as it arrives. A local worker that crashes or runs
+past ``episode_timeout_s`` costs only its episode, stored as an error row that says why.
+Seeds are paired: at a given (N, seed) every agent flies the same world.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+import traceback
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import joblib
+
+from navsim.agents import Agent
+from navsim.config import Scenario
+from navsim.episode import run_episode
+from navsim.study.scenario import ScenarioFile
+from navsim.study.store import ResultStore, check_folder
+from navsim.study.workers import Lost, WorkerPool
+
+if TYPE_CHECKING:
+    from distributed import Client
+
+BACKENDS = ("loky", "dask")
+RESULTS_DIR = Path("results")
+"""Where sweeps go by default (``results/<scenario>-<timestamp>``), relative to the working
+directory; ``navsim sweep --resume`` looks here."""
+DASK_CONNECT_TIMEOUT_S = 30.0
+"""How long to try reaching a Dask scheduler before giving up (distributed's own default)."""
+
+FAULT_ENV = "NAVSIM_TEST_FAULT"
+"""Fault injection for navsim's own tests, unset in any real use. ``kill:AGENT:N:SEED`` makes
+that episode SIGKILL the process running it; ``sleep:AGENT:N:SEED`` makes it sleep for an hour
+instead of flying; several are comma-separated. It lets the tests crash and stall real worker
+processes, which no valid scenario does on purpose."""
+
+
+class BackendError(RuntimeError):
+    """The backend cannot run the sweep (Dask not installed, no scheduler at the address).
+
+    Raised before anything is written; the message is one line.
+    """
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One episode of the grid."""
+
+    agent: str
+    n_objects: int
+    seed: int
+
+
+def grid(spec: ScenarioFile) -> list[Cell]:
+    """All episodes of a sweep, N-major, then seed, then agent.
+
+    A partial run therefore holds complete (N, seed) pairs for paired comparison.
+    """
+    return [
+        Cell(agent, n, seed)
+        for n in spec.objects
+        for seed in range(spec.seeds)
+        for agent in spec.run_agents
+    ]
+
+
+def _cell_key(scenario_hash: str, agent: Agent, cell: Cell) -> dict:
+    return {
+        "scenario_hash": scenario_hash,
+        "agent": cell.agent,
+        "model": agent.model.name,
+        "n_objects": cell.n_objects,
+        "seed": cell.seed,
+    }
+
+
+def _injected_fault(cell: Cell) -> None:
+    """Act on ``FAULT_ENV`` (tests only): kill this process or stall, where it names ``cell``."""
+    for item in filter(None, os.environ.get(FAULT_ENV, "").split(",")):
+        action, _, target = item.partition(":")
+        if target.rsplit(":", 2) == [cell.agent, str(cell.n_objects), str(cell.seed)]:
+            if action == "kill":
+                os.kill(os.getpid(), signal.SIGKILL)
+            elif action == "sleep":
+                time.sleep(3600)
+
+
+def run_cell(scenario: Scenario, scenario_hash: str, agent: Agent, cell: Cell) -> dict:
+    """Run one episode; never raises: a failure becomes a row with status 'error'."""
+    key = _cell_key(scenario_hash, agent, cell)
+    _injected_fault(cell)
+    try:
+        result = run_episode(scenario, agent, n_objects=cell.n_objects, seed=cell.seed)
+    except Exception:  # noqa: BLE001 - the sweep records every failure and goes on
+        return {**key, "status": "error", "error": traceback.format_exc()}
+    return {**result.to_dict(), **key, "status": "ok", "error": None}
+
+
+def lost_row(scenario_hash: str, agent: Agent, cell: Cell, lost: Lost) -> dict:
+    """The error row of an episode whose worker died or passed the time limit."""
+    kind = "EpisodeTimeout" if lost.timed_out else "WorkerLost"
+    return {
+        **_cell_key(scenario_hash, agent, cell),
+        "status": "error",
+        "error": f"{kind}: {lost.reason}",
+    }
+
+
+@dataclass
+class SweepOutcome:
+    """What a sweep did."""
+
+    total: int
+    skipped: int
+    ran: int
+    errors: int
+    elapsed_s: float
+    interrupted: bool = False
+    workers: int = 1  # local worker processes (1: possibly this process); 0 on a Dask cluster
+    crashed: int = 0
+    timed_out: int = 0
+
+
+def run_sweep(
+    spec: ScenarioFile,
+    folder: str | Path,
+    *,
+    jobs: int | None = None,
+    backend: str = "loky",
+    scheduler: str | None = None,
+    progress: bool = True,
+    command: str = "",
+    episode_timeout_s: float | None = None,
+    recompute: bool = False,
+) -> SweepOutcome:
+    """Run every missing episode of ``spec`` into the store in ``folder``.
+
+    Args:
+        spec: the scenario file (with any command-line overrides applied).
+        folder: output folder; created if missing, refused if it holds another scenario or
+            rows of another navsim version.
+        jobs: worker processes (default: all cores), never more than the episodes to run;
+            1 runs in this process (unless ``episode_timeout_s`` is set).
+        backend: "loky" (local processes) or "dask" (an existing cluster at ``scheduler``).
+        scheduler: the Dask scheduler address, e.g. "tcp://127.0.0.1:8786".
+        progress: show a progress bar on stderr.
+        command: the command line, recorded in the manifest.
+        episode_timeout_s: wall-clock limit per episode in seconds (loky only); an episode past
+            it is stopped and stored as an error row.
+        recompute: delete every stored row first and run the whole grid (also accepts a folder
+            written by another navsim version).
+
+    Raises:
+        StoreMismatch: ``folder`` holds another scenario's results, or (without ``recompute``)
+            rows of another navsim version (nothing is written).
+        BackendError: Dask is not installed or no scheduler answers at ``scheduler`` within
+            ``DASK_CONNECT_TIMEOUT_S`` (nothing is written).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "dask" and not scheduler:
+        raise ValueError("the dask backend needs --scheduler ADDRESS")
+    if backend == "dask" and episode_timeout_s is not None:
+        raise ValueError("an episode time limit needs the loky backend")
+    scenario_hash = spec.content_hash
+    check_folder(folder, scenario_hash, recompute=recompute)
+    client = _dask_client(scheduler) if backend == "dask" else None
+    store = ResultStore(
+        folder,
+        scenario_hash=scenario_hash,
+        scenario_text=spec.text,
+        scenario_name=spec.scenario.name,
+        recompute=recompute,
+        extra={"added_agents": json.dumps(spec.added_agents)} if spec.added_agents else None,
+    )
+    try:
+        return _run(spec, store, jobs, client, progress, command, episode_timeout_s)
+    finally:
+        store.close()
+        if client is not None:
+            client.close()
+
+
+def _dask_client(scheduler: str) -> Client:
+    try:
+        from distributed import Client
+    except ImportError:
+        raise BackendError(
+            "the dask backend needs dask[distributed]: pip install 'navsim-openset[dask]'"
+        ) from None
+    try:
+        return Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise BackendError(f"--scheduler {scheduler}: cannot connect: {first}") from None
+
+
+def worker_count(jobs: int | None, episodes: int) -> int:
+    """Worker processes for ``episodes`` episodes: ``jobs`` (default: all cores), capped.
+
+    Never more than one per episode (``--jobs 500`` for 2 episodes starts 2), at least one.
+    """
+    return max(1, min(jobs or os.cpu_count() or 1, episodes))
+
+
+def _run(
+    spec: ScenarioFile,
+    store: ResultStore,
+    jobs: int | None,
+    client: Client | None,
+    progress: bool,
+    command: str,
+    episode_timeout_s: float | None,
+) -> SweepOutcome:
+    store.mark_started(command)
+    done = store.done_keys(spec.content_hash)
+    cells = grid(spec)
+    todo = [c for c in cells if (c.agent, c.n_objects, c.seed) not in done]
+    start = time.perf_counter()
+    outcome = SweepOutcome(
+        total=len(cells), skipped=len(cells) - len(todo), ran=0, errors=0, elapsed_s=0.0,
+        workers=0 if client is not None else worker_count(jobs, len(todo)),
+    )  # fmt: skip
+    bar = _progress_bar(len(todo), progress)
+    rows = _execute(spec, todo, jobs, client, episode_timeout_s)
+    try:
+        for row in rows:
+            store.put(row)
+            _count(outcome, row)
+            bar.update(1)
+            if outcome.errors:
+                bar.set_postfix(errors=outcome.errors)
+    except KeyboardInterrupt:
+        outcome.interrupted = True
+    finally:
+        rows.close()  # stops the workers at once, whatever was running
+        bar.close()
+        store.mark_finished()
+    outcome.elapsed_s = time.perf_counter() - start
+    return outcome
+
+
+def _count(outcome: SweepOutcome, row: dict) -> None:
+    outcome.ran += 1
+    if row["status"] != "ok":
+        outcome.errors += 1
+        outcome.crashed += row["error"].startswith("WorkerLost:")
+        outcome.timed_out += row["error"].startswith("EpisodeTimeout:")
+
+
+def _execute(
+    spec: ScenarioFile,
+    todo: list[Cell],
+    jobs: int | None,
+    client: Client | None,
+    episode_timeout_s: float | None,
+) -> Iterator[dict]:
+    """Rows of ``todo`` as they finish, in completion order.
+
+    On the Dask ``client``'s cluster; in this process for ``jobs`` 1 without a time limit;
+    else in local worker processes that survive a crash or an overrun (``WorkerPool``).
+    """
+    if not todo:
+        return
+    scenario_hash = spec.content_hash
+
+    def arguments(c: Cell) -> tuple:
+        return spec.scenario, scenario_hash, spec.agents[c.agent], c
+
+    if client is not None:
+        tasks = (joblib.delayed(run_cell)(*arguments(c)) for c in todo)
+        with joblib.parallel_config(backend="dask", client=client):
+            yield from joblib.Parallel(return_as="generator_unordered")(tasks)
+        return
+    if jobs == 1 and episode_timeout_s is None:
+        for c in todo:
+            yield run_cell(*arguments(c))
+        return
+    with WorkerPool(run_cell, worker_count(jobs, len(todo)), timeout_s=episode_timeout_s) as pool:
+        for cell, row in pool.map_unordered((c, arguments(c)) for c in todo):
+            if isinstance(row, Lost):
+                row = lost_row(scenario_hash, spec.agents[cell.agent], cell, row)
+            yield row
+
+
+def _progress_bar(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        unit="ep",
+        desc="episodes",
+        file=sys.stderr,
+        disable=not enabled,
+        dynamic_ncols=True,
+        smoothing=0.05,
+    )

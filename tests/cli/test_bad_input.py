@@ -1,0 +1,197 @@
+"""Bad input, corpus style: every case exits 2 with one line on stderr, no traceback, and
+leaves the working folder exactly as it was (outputs are checked before any work starts)."""
+
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+from conftest import SMALL
+
+from navsim.cli.main import main
+from navsim.perception.library import SHIPPED_DIR
+from navsim.study.scenario import load_scenario, with_overrides
+from navsim.study.sweep import run_sweep
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory) -> Path:
+    """A finished one-episode sweep folder."""
+    out = tmp_path_factory.mktemp("store") / "sweep"
+    spec = with_overrides(load_scenario(SMALL), agents=["oracle"], objects=[0], seeds=1)
+    assert run_sweep(spec, out, jobs=1, progress=False).errors == 0
+    return out
+
+
+def _unwritable(tmp_path: Path) -> Path:
+    """A folder this process cannot create anything in (also as root: a sysfs folder)."""
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        os.rmdir(tempfile.mkdtemp(dir=locked))
+    except PermissionError:
+        return locked
+    if Path("/sys/kernel").is_dir():  # root ignores modes; sysfs takes no new entries
+        try:
+            os.rmdir(tempfile.mkdtemp(dir="/sys/kernel"))
+        except OSError:
+            return Path("/sys/kernel")
+    pytest.skip("no folder here that this process cannot write in")
+
+
+def _files(root: Path) -> dict:
+    return {p: (p.is_dir(), p.read_bytes() if p.is_file() else None) for p in root.rglob("*")}
+
+
+# (arguments, text the one line must hold); {tmp}: the working folder, {store}: a sweep folder,
+# {locked}: a folder this process cannot write in
+CASES = {
+    "run-trace-missing-folder": (
+        ["run", "--objects", "0", "--trace", "{tmp}/nodir/t.json"],
+        "--trace: {tmp}/nodir/t.json: folder {tmp}/nodir does not exist",
+    ),
+    "run-trace-unwritable": (
+        ["run", "--objects", "0", "--trace", "{locked}/t.json"],
+        "--trace: {locked}/t.json: cannot write in",
+    ),
+    "run-trace-is-a-folder": (["run", "--objects", "0", "--trace", "{tmp}"], "is a folder"),
+    "run-plot-suffix": (
+        ["run", "--objects", "0", "--plot", "{tmp}/out.txt"],
+        "expected a file ending in .png",
+    ),
+    "run-plot-missing-folder": (
+        ["run", "--objects", "0", "--plot", "{tmp}/nodir/e.png"],
+        "does not exist",
+    ),
+    "sweep-out-is-a-file": (
+        ["sweep", str(SMALL), "--out", "{tmp}/afile"],
+        "--out: {tmp}/afile is a file, expected a folder",
+    ),
+    "sweep-out-below-a-file": (
+        ["sweep", str(SMALL), "--out", "{tmp}/afile/sub"],
+        "{tmp}/afile is a file",
+    ),
+    "sweep-out-unwritable": (
+        ["sweep", str(SMALL), "--out", "{locked}/out"],
+        "--out: {locked}/out: cannot write in",
+    ),
+    "sweep-objects-after": (
+        ["sweep", "--objects", "15", "60", str(SMALL)],
+        "the scenario file goes before --objects",
+    ),
+    "sweep-objects-huge": (
+        ["sweep", str(SMALL), "--objects", "1000000", "--out", "{tmp}/o"],
+        "--allow-large",
+    ),
+    "report-corrupt-store": (["report", "{tmp}/corrupt"], "not a navsim results store"),
+    "report-empty-database": (["report", "{tmp}/empty"], "not a navsim results store"),
+    "plot-corrupt-store": (["plot", "{tmp}/corrupt"], "not a navsim results store"),
+    "plot-out-dir-is-a-file": (
+        ["plot", "{store}", "--out-dir", "{tmp}/afile"],
+        "--out-dir: {tmp}/afile is a file",
+    ),
+    "plot-episode-missing-folder": (
+        ["plot-episode", "{tmp}/t.json", "--out", "{tmp}/nodir/e.png"],
+        "does not exist",
+    ),
+    "plot-episode-animate-suffix": (
+        ["plot-episode", "{tmp}/t.json", "--out", "{tmp}/e.png", "--animate", "{tmp}/e.mp4"],
+        "--animate: {tmp}/e.mp4: expected a file ending in .gif",
+    ),
+    "render-suffix": (["render", "--out", "{tmp}/flight.avi"], "expected a file ending in .mp4"),
+    "from-detections-missing-folder": (
+        ["perception", "from-detections", "{tmp}/d.csv", "--out", "{tmp}/nodir/m.toml"],
+        "--out: {tmp}/nodir/m.toml: folder {tmp}/nodir does not exist",
+    ),
+    "run-objects-huge": (["run", "--objects", "1000000"], "N = 1,000,000 objects is more than"),
+    "run-volume-huge": (
+        ["run", "--scenario", "{tmp}/huge.toml"],
+        "= 192,000,000 cells (world.size_m",
+    ),
+    "run-goal-at-start": (
+        ["run", "--scenario", "{tmp}/short.toml"],
+        "world.goal_m: world.goal_m must lie farther",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(
+    case, store, tmp_path, monkeypatch, capfd
+):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("a file, not a folder\n")
+    (tmp_path / "corrupt").mkdir()
+    (tmp_path / "corrupt" / "results.sqlite").write_bytes(b"not a database " * 200)
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "results.sqlite").write_bytes(b"")
+    (tmp_path / "d.csv").write_text("true,predicted\nid,id\nood,ood\nbg,bg\n")
+    (tmp_path / "huge.toml").write_text(
+        '[agents]\noracle = "oracle"\n[world]\nsize_m = [8000.0, 8000.0, 24.0]\n'
+    )
+    (tmp_path / "short.toml").write_text(
+        '[agents]\noracle = "oracle"\n[world]\ngoal_m = [3.0, 40.0, 12.0]\n'
+    )
+    argv, needle = CASES[case]
+    places = {"tmp": str(tmp_path), "store": str(store)}
+    if "{locked}" in " ".join(argv):
+        places["locked"] = str(_unwritable(tmp_path))
+    before, stored_before = _files(tmp_path), _files(store)
+    try:
+        code = main([word.format(**places) for word in argv])
+    finally:
+        if (tmp_path / "locked").exists():
+            (tmp_path / "locked").chmod(0o755)
+    out, err = capfd.readouterr()
+    assert code == 2, err
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert needle.format(**places) in lines[0]
+    assert "Traceback" not in err and out == ""
+    assert _files(tmp_path) == before and _files(store) == stored_before
+
+
+def test_a_closed_output_pipe_ends_quietly():
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before anything is written (`| head` that exited)
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "navsim", "perception", "list"],
+            stdout=write_end,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        os.close(write_end)
+    assert done.returncode == 1 and done.stderr == ""
+
+
+def test_a_model_named_like_a_shipped_one_is_written_with_a_warning(tmp_path, capsys):
+    table = tmp_path / "d.csv"
+    table.write_text("true,predicted\n" + "id,id\nood,ood\nbg,bg\n" * 5)
+    out = tmp_path / "oracle.toml"
+    argv = ["perception", "from-detections", str(table), "--out", str(out), "--bootstrap", "0"]
+    assert main(argv) == 0
+    _, err = capsys.readouterr()
+    (line,) = err.splitlines()
+    assert line.startswith("navsim perception from-detections: warning: 'oracle' is also the ")
+    assert "shipped model" in line and str(out) in line
+    assert out.is_file() and (SHIPPED_DIR / "oracle.toml").is_file()
+    mine = tmp_path / "mine.toml"
+    assert main([*argv[:4], str(mine), "--bootstrap", "0"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_list_reports_a_models_folder_that_is_not_there(tmp_path, monkeypatch, capsys):
+    missing = tmp_path / "absent"
+    present = tmp_path / "models"
+    present.mkdir()
+    monkeypatch.setenv("NAVSIM_MODELS", os.pathsep.join([str(present), str(missing)]))
+    assert main(["perception", "list"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert f"  NAVSIM_MODELS: {missing} does not exist: no models read from it" in out
+    assert not any(str(present) in line and "does not exist" in line for line in out)
