@@ -25,7 +25,7 @@ import numpy as np
 from navsim.agents import Agent
 from navsim.config import TRUE_CLASSES, Scenario
 from navsim.dynamics import CONTACT_MARGIN_M, PathTracker, braking_clears
-from navsim.geometry import segment_clearance, segment_deepening
+from navsim.geometry import segment_deepening
 from navsim.perception.model import episode_matrix
 from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.perception.sight import Heading
@@ -220,7 +220,8 @@ def run_episode(
     replans = plan_failures = no_way_out = escape_steps = 0
     planner_s = 0.0
     collision_object: int | None = None
-    flying, need_plan, from_inside = False, True, False
+    flying, need_plan = False, True
+    rest_since: float | None = None  # at rest, seeing nothing new, since then
     planned_at = start
     leaving: tuple[int, int, int] | None = None  # exit cell of a way out with no way on
     for step in range(max_steps):
@@ -261,6 +262,8 @@ def run_episode(
                 position, velocity, centres[was], contact_m[was], drone, planner_cfg.speed_gain
             )
 
+        still = float(velocity @ velocity) < REST_SPEED_MPS**2 and changed.size == 0
+        rest_since = (t0 if rest_since is None else rest_since) if still else None
         at_rest = not flying and float(velocity @ velocity) < REST_SPEED_MPS**2
         if at_rest and not np.array_equal(position, planned_at):
             need_plan = True  # braking has moved it since its last try: try once more here
@@ -282,8 +285,6 @@ def run_episode(
                 if not plan.reaches_goal:
                     leaving = grid.cell_of(plan.waypoints_m[-1])
                 tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments)
-                zones_now = occupancy.blocking_radius_m - grid.margin_m
-                from_inside = segment_clearance(position, position, centres, zones_now) < 0.0
             else:
                 plan_failures += 1
                 no_way_out += bool(occupancy.blocked[grid.cell_of(position)])
@@ -297,7 +298,6 @@ def run_episode(
             # object in range, so the belief, and with it everything else, stays as it is
             # until the time limit.
             scorer.hold(position, (max_steps - step) * drone.substeps)
-            outcome, stuck_since = "stuck", round(t0, 9)
             if trace is not None:
                 trace.steps.append(_trace_step(t0, position, velocity, np.zeros(3), sampler, -1))
             break
@@ -312,8 +312,7 @@ def run_episode(
             trace.steps.append(_trace_step(t0, position, velocity, accel, sampler, plan_index))
 
         record = physics.step(accel)
-        escaping = flying and tracker.last_careful and from_inside
-        at_goal = scorer.score(record.positions_m, escaping=escaping)
+        at_goal = scorer.score(record.positions_m)
         flown = record.positions_m
         if record.contact_object >= 0 and not 0 <= at_goal < record.contact_substep:
             outcome, collision_object = "collision", record.contact_object
@@ -327,6 +326,8 @@ def run_episode(
         if flying and tracker.remaining_m(physics.position_m) <= 1e-6:
             need_plan = True
 
+    if outcome == "timeout" and rest_since is not None:
+        outcome, stuck_since = "stuck", round(rest_since, 9)
     completed = outcome == "goal"
     collided = outcome == "collision"
     intruded = scorer.inside_substeps > 0

@@ -37,7 +37,8 @@ INTRUSION_CAUSES = ("unseen", "misclassified", "late", "trapped", "tracking")
   drone has not been able to stop short of the zone since;
 - ``trapped``: the label keeps at least the true zone, but the drone was already inside that
   believed zone when the belief formed (at the start or after a label change) and has not left
-  it since, or the drone is flying a way out that began inside a believed zone;
+  it since; or a belief formed around the drone and it has not yet been outside every believed
+  zone since (it is crossing other zones on its way out);
 - ``tracking``: belief and policy were right and the drone entered anyway (a controller fault).
 
 A sub-step inside several zones counts for each of their causes; the order above is the
@@ -51,13 +52,15 @@ UNSEEN, TRAVERSABLE, OBSTACLE = 0, 1, 2
 @numba.njit(cache=True)
 def _score_substeps(
     positions, centres, radii, zones, classes, out_min, goal, goal_radius,
-    belief, believed_zone, trapped, late, escaping, cause_steps,
+    belief, believed_zone, trapped, late, run, cause_steps,
 ):  # fmt: skip
     """Score k sub-step positions in order against N spheres, up to the goal (inclusive).
 
     Updates in place ``out_min[c]`` (min surface distance to class c), ``trapped`` (cleared
-    where the drone is outside the believed zone) and ``cause_steps`` (sub-steps inside a true
-    zone with each cause of ``INTRUSION_CAUSES``). Returns (sub-steps inside any true zone,
+    where the drone is outside the believed zone), ``run[0]`` (1 while the drone has not been
+    outside every believed zone since one formed around it, cleared at the first sub-step
+    outside all) and ``cause_steps`` (sub-steps inside a true zone with each cause of
+    ``INTRUSION_CAUSES``). Returns (sub-steps inside any true zone,
     deepest intrusion in metres or 0, index of the first sub-step within ``goal_radius`` of
     ``goal`` or -1, index of the first sub-step inside a zone or -1, its cause or -1, the
     smallest surface distance minus zone over zoned objects or inf).
@@ -71,13 +74,16 @@ def _score_substeps(
     for k in range(positions.shape[0]):
         px, py, pz = positions[k, 0], positions[k, 1], positions[k, 2]
         mask = 0
+        in_belief = False
         for i in range(centres.shape[0]):
             dx, dy, dz = px - centres[i, 0], py - centres[i, 1], pz - centres[i, 2]
             surface = math.sqrt(dx * dx + dy * dy + dz * dz) - radii[i]
             c = classes[i]
             if surface < out_min[c]:
                 out_min[c] = surface
-            if trapped[i] and not surface < believed_zone[i]:
+            if belief[i] == OBSTACLE and surface < believed_zone[i]:
+                in_belief = True
+            elif trapped[i]:
                 trapped[i] = False
             z = zones[i]
             if not z == z:
@@ -91,12 +97,14 @@ def _score_substeps(
                     mask |= 1
                 elif belief[i] == TRAVERSABLE or believed_zone[i] < z:
                     mask |= 2
-                elif trapped[i] or escaping:
+                elif trapped[i] or run[0]:
                     mask |= 8
                 elif late[i]:
                     mask |= 4
                 else:
                     mask |= 16
+        if not in_belief:
+            run[0] = 0
         if mask:
             inside_steps += 1
             for cause in range(cause_steps.shape[0]):
@@ -223,6 +231,7 @@ class GroundTruthScorer:
         self._belief = np.zeros(n, dtype=np.int64)
         self._believed_zone = np.full(n, np.nan)
         self._trapped = np.zeros(n, dtype=np.bool_)
+        self._run = np.zeros(1, dtype=np.int64)  # not yet out of the zones that trapped it
         self._late = np.zeros(n, dtype=np.bool_)
         self._drone = drone
         self._gain = gain
@@ -262,6 +271,8 @@ class GroundTruthScorer:
         )
         obstacle = np.asarray(codes) == OBSTACLE
         self._trapped[indices] = obstacle & (surface < np.asarray(believed_zone_m))
+        if self._trapped[indices].any():
+            self._run[0] = 1
         self._late[indices] = False
         if velocity_mps is not None and self._drone is not None:
             candidates = indices[obstacle & ~self._trapped[indices]]
@@ -286,17 +297,16 @@ class GroundTruthScorer:
         )
         self._late[flagged[outside & clear]] = False
 
-    def score(self, positions_m: np.ndarray, *, escaping: bool = False) -> int:
+    def score(self, positions_m: np.ndarray) -> int:
         """Score the sub-step positions in order; return the first sub-step at the goal or -1.
 
         Sub-steps after the goal is reached are not scored (the episode ends there).
-        ``escaping``: the drone is flying a way out that began inside a believed zone.
         """
         positions = np.ascontiguousarray(positions_m, dtype=np.float64).reshape(-1, 3)
         inside, deepest, at_goal, first, cause, margin = _score_substeps(
             positions, self._centres, self._radii, self._zones, self._classes,
             self.min_surface_m, self._goal, self._goal_radius, self._belief,
-            self._believed_zone, self._trapped, self._late, escaping, self._cause_steps,
+            self._believed_zone, self._trapped, self._late, self._run, self._cause_steps,
         )  # fmt: skip
         if first >= 0 and self.first_intrusion_cause is None:
             self.first_intrusion_cause = INTRUSION_CAUSES[cause]
@@ -315,7 +325,7 @@ class GroundTruthScorer:
             np.asarray(position_m, dtype=np.float64).reshape(1, 3), self._centres, self._radii,
             self._zones, self._classes, self.min_surface_m.copy(), self._goal,
             self._goal_radius, self._belief, self._believed_zone, self._trapped.copy(),
-            self._late, False, causes,
+            self._late, self._run.copy(), causes,
         )  # fmt: skip
         self.inside_substeps += inside * n_substeps
         self._cause_steps += causes * n_substeps

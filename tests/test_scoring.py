@@ -56,11 +56,18 @@ def test_inside_a_zone_believed_around_the_drone_is_trapped_until_it_leaves():
 
 
 def test_a_zone_crossed_on_a_way_out_of_a_trap_counts_as_the_trap():
-    scorer = scorer_for([((0.0, 0.0, 0.0), 1.0, ID)])
-    scorer.believe(np.array([0]), np.array([OBSTACLE]), np.array([3.0]), np.array([10.0, 0, 0]))
-    scorer.score(line(5.0, 3.0, 11), escaping=True)
+    # a 12 m zone forms around the drone (A); on its way out it crosses B's true 3 m zone, a
+    # belief that formed far away; once out of every believed zone, B's zone is its own fault
+    scorer = scorer_for([((0.0, 0.0, 0.0), 1.0, OOD), ((12.0, 0.0, 0.0), 1.0, ID)])
+    scorer.believe(np.array([1]), np.array([OBSTACLE]), np.array([3.0]), np.array([60.0, 0, 0]))
+    scorer.believe(np.array([0]), np.array([OBSTACLE]), np.array([12.0]), np.array([5.0, 0, 0]))
+    scorer.score(line(5.0, 9.0, 5))  # inside A's zone, and from x = 9 inside B's true zone
     assert scorer.first_intrusion_cause == "trapped"
-    assert scorer.time_by_cause_s()["tracking"] == 0.0
+    scorer.score(line(9.0, 20.0, 12))  # out of A (x = 13) and B (x = 16), on to x = 20
+    before = scorer.time_by_cause_s()
+    assert before["tracking"] == 0.0
+    scorer.score(line(20.0, 15.0, 6))  # back into B's zone with nothing trapping it
+    assert scorer.time_by_cause_s()["tracking"] == pytest.approx(1 * H)
 
 
 def test_a_substep_inside_two_zones_counts_for_both_causes_and_names_the_first_by_precedence():
