@@ -2,12 +2,15 @@
 
 world = generate_world(...)            plain data, shared by every agent at this seed
 loop every control step (dt):
-    perceive        labels drawn for objects in range (viewpoint persistence)
-    update belief   occupancy changes only for objects whose label changed
-    replan          A* + shortening, exactly when the occupancy changed or the path ran out
-    control         one acceleration, within |a| and |v| limits
-    step physics    MuJoCo sub-steps, positions read back after each
-    score           exact sphere distances at every sub-step; goal / collision / timeout
+    perceive        Episode.perceive: the sensor's labels, the belief they make, the scorer told
+    decide          Autopilot.act: replan when the belief or the path asks for it; the
+                    controller's acceleration, within |a| and |v| limits
+    step physics    Episode.step: MuJoCo sub-steps, positions read back after each
+    score           exact sphere distances at every sub-step; goal / collision / stuck / timeout
+
+The stages are seams (``navsim.stages``): a planner or a controller of your own flies the same
+loop (``run_episode(..., planner=..., controller=...)``), and so does a learned policy through
+the Gymnasium environment (``navsim.gym``), which calls ``Episode`` directly.
 """
 
 from __future__ import annotations
@@ -24,24 +27,31 @@ import numpy as np
 
 from navsim.agents import Agent
 from navsim.config import TRUE_CLASSES, Scenario
-from navsim.dynamics import CONTACT_MARGIN_M, PathTracker, braking_clears
+from navsim.dynamics import braking_clears
 from navsim.geometry import segment_deepening
-from navsim.perception.model import episode_matrix
-from navsim.perception.sampler import UNSEEN, LabelSampler
-from navsim.perception.sight import Heading
+from navsim.perception.sampler import UNSEEN
 from navsim.physics import Physics
 from navsim.planner.grid import Occupancy, VoxelGrid, belief_radii
 from navsim.planner.plan import Plan, plan_path
 from navsim.scoring import (
     OBSTACLE,
-    TRAVERSABLE,
     EpisodeResult,
     GroundTruthScorer,
     min_completion_time_s,
     polyline_length,
 )
-from navsim.scoring import UNSEEN as BELIEF_UNSEEN
-from navsim.seeding import episode_rng
+from navsim.stages import (
+    Belief,
+    BeliefUpdate,
+    Controller,
+    DroneState,
+    GuardedTracker,
+    LabelSensor,
+    Planner,
+    Sensor,
+    VoxelBelief,
+    VoxelPlanner,
+)
 from navsim.world import World, scenario_world
 
 
@@ -130,20 +140,373 @@ def _body_m(scenario: Scenario) -> float:
 
 
 REST_SPEED_MPS = 1e-9
-"""Below this speed a drone without a path is at rest: its episode can only time out."""
+"""Below this speed the drone is at rest; at rest, seeing nothing new, nothing can change."""
 
 
-def _trace_step(t, position, velocity, accel, sampler: LabelSampler, plan: int) -> dict:
-    return {
-        "t": round(t, 9),
-        "p": position.tolist(),
-        "v": velocity.tolist(),
-        "a": accel.tolist(),
-        "labels": sampler.labels.tolist(),
-        "plan": plan,
-        "drawn": sampler.drawn.tolist(),
-        "missed": sampler.missed.tolist(),
-    }
+class Episode:
+    """One mission in the world of (scenario, N, seed): everything but the decisions.
+
+    It owns the ground truth (world, MuJoCo physics), the sensor, the belief and the scorer,
+    and advances one control step at a time: ``perceive`` at the step's start, then ``step``
+    with the acceleration to hold over it. Whoever chooses the accelerations (navsim's
+    ``Autopilot``, a user's planner and controller, a learned policy through
+    ``navsim.gym``) is scored alike. The record (``result``) describes what the drone did;
+    the planner's own counters come from the driver.
+
+    Args:
+        scenario: every world, drone, perception, planner and scoring parameter.
+        agent: the perception model and label policy; its name keys its random streams.
+        n_objects: N, the number of objects (equal parts id / ood / bg).
+        seed: the episode seed; the world depends only on (scenario, N, seed).
+        trace: if given, filled with the per-control-step record.
+        world: a prepared world to fly instead of the generated one (tests, hand-built maps).
+        sensor: what observes the world (default: ``LabelSensor``).
+        belief: what the labels make of it (default: ``VoxelBelief``).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        agent: Agent,
+        *,
+        n_objects: int,
+        seed: int,
+        trace: Trace | None = None,
+        world: World | None = None,
+        sensor: Sensor | None = None,
+        belief: Belief | None = None,
+    ) -> None:
+        self.wall_start = time.perf_counter()
+        self.scenario, self.agent = scenario, agent
+        self.n_objects, self.seed = n_objects, seed
+        if world is None:
+            world = scenario_world(scenario, n_objects, seed)
+            self.truth = generated_truth_reference(scenario, n_objects, seed)
+        else:
+            self.truth = truth_reference(scenario, world)
+        self.world, self.trace = world, trace
+        drone = scenario.drone
+        self.start_m = np.asarray(scenario.world.start_m, dtype=float)
+        self.goal_m = np.asarray(scenario.world.goal_m, dtype=float)
+        self.physics = Physics(world, drone)
+        self.physics.reset(self.start_m)
+        self.sensor = sensor or LabelSensor(scenario, agent, world, n_objects=n_objects, seed=seed)
+        self.belief = belief or VoxelBelief(scenario, agent, world)
+        self.scorer = GroundTruthScorer(
+            world, self.goal_m, scenario.world.goal_radius_m, drone.physics_timestep_s, drone,
+            scenario.planner.speed_gain,
+        )  # fmt: skip
+        self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
+        self._contact_m = world.radii_m + drone.radius_m
+        self._late = np.zeros(world.n_objects, dtype=bool)  # an obstacle believed too late
+        self.max_steps = math.ceil(scenario.scoring.time_limit_s / drone.dt_s - 1e-9)
+        self.step_index = 0
+        self.outcome = "timeout"
+        self.end_time_s = self.max_steps * drone.dt_s
+        self.path_length_m = 0.0
+        self.collision_object: int | None = None
+        self.rest_since_s: float | None = None  # at rest, seeing nothing new, since then
+        self.update = BeliefUpdate.nothing()
+        self.state = DroneState(0.0, self.start_m.copy(), np.zeros(3))
+        if trace is not None:
+            trace.world = {
+                **world.to_dict(),
+                "zones_m": [None if np.isnan(z) else float(z) for z in world.zones_m],
+                "size_m": list(scenario.world.size_m),
+                "start_m": list(scenario.world.start_m),
+                "goal_m": list(scenario.world.goal_m),
+                "goal_radius_m": scenario.world.goal_radius_m,
+            }
+            trace.labels = agent.model.labels
+
+    @property
+    def done(self) -> bool:
+        """The mission ended (goal or collision) or the time limit came."""
+        return self.outcome != "timeout" or self.step_index >= self.max_steps
+
+    def perceive(self) -> BeliefUpdate:
+        """Start a control step: observe, update the belief, tell the scorer what is believed."""
+        physics, drone = self.physics, self.scenario.drone
+        t0 = self.step_index * drone.dt_s
+        position, velocity = physics.position_m, physics.velocity_mps
+        state = self.state = DroneState(t0, position, velocity)
+        changed = self.sensor.observe(state)
+        update = self.update = self.belief.update(changed, self.sensor.labels)
+        if update.indices.size:
+            newly = update.new_obstacles
+            self._late[newly] = ~braking_clears(position, velocity, self._centres[newly],
+                                                self._contact_m[newly], drone,
+                                                self.scenario.planner.speed_gain)  # fmt: skip
+            self._late[update.indices[update.codes != OBSTACLE]] = False
+            self.scorer.believe(update.indices, update.codes, update.zones_m, position, velocity)
+        if self.step_index == 0:
+            self.scorer.score(self.start_m[None, :])  # the start, under the first belief
+        self.scorer.review(position, velocity)
+        if self._late.any():
+            was = np.flatnonzero(self._late)
+            self._late[was] = ~braking_clears(
+                position, velocity, self._centres[was], self._contact_m[was], drone,
+                self.scenario.planner.speed_gain,
+            )  # fmt: skip
+        still = self.at_rest and changed.size == 0
+        self.rest_since_s = (
+            (t0 if self.rest_since_s is None else self.rest_since_s) if still else None
+        )
+        return update
+
+    @property
+    def at_rest(self) -> bool:
+        """The drone's speed at this step's start is below ``REST_SPEED_MPS``."""
+        velocity = self.state.velocity_mps
+        return float(velocity @ velocity) < REST_SPEED_MPS**2
+
+    def step(self, accel_mps2: np.ndarray, *, plan_index: int = -1) -> None:
+        """Hold ``accel_mps2`` over this control step and score it; end at a goal or a collision.
+
+        A drone at rest given exactly no acceleration stays exactly where it is (stepping
+        MuJoCo would move it by its residual 1e-16 m/s); its position is scored for every
+        sub-step. ``plan_index`` is the trace's index of the plan flown (-1: none).
+        """
+        physics, drone = self.physics, self.scenario.drone
+        state, substep_s = self.state, drone.physics_timestep_s
+        accel = np.asarray(accel_mps2, dtype=float)
+        if self.trace is not None:
+            self.trace.steps.append(
+                _trace_step(
+                    state.t_s, state.position_m, state.velocity_mps, accel, self.sensor, plan_index
+                )  # fmt: skip
+            )
+        if self.at_rest and not accel.any():
+            positions = np.repeat(state.position_m[None, :], drone.substeps, axis=0)
+            contact_substep, contact_object = -1, -1
+        else:
+            record = physics.step(accel)
+            positions = record.positions_m
+            contact_substep, contact_object = record.contact_substep, record.contact_object
+        at_goal = self.scorer.score(positions)
+        flown = positions
+        t0 = state.t_s
+        if contact_object >= 0 and not 0 <= at_goal < contact_substep:
+            self.outcome, self.collision_object = "collision", contact_object
+            self.end_time_s = t0 + (contact_substep + 1) * substep_s
+        elif at_goal >= 0:
+            self.outcome, self.end_time_s = "goal", t0 + (at_goal + 1) * substep_s
+            flown = flown[: at_goal + 1]
+        self.path_length_m += polyline_length(state.position_m, flown)
+        self.step_index += 1
+
+    def hold_to_limit(self) -> None:
+        """Score the rest position for every sub-step left, as stepping to the limit would.
+
+        For a drone at rest that can see nothing new from here on: at no cost.
+        """
+        drone, state = self.scenario.drone, self.state
+        self.scorer.hold(state.position_m, (self.max_steps - self.step_index) * drone.substeps)
+        if self.trace is not None:
+            self.trace.steps.append(
+                _trace_step(
+                    state.t_s, state.position_m, state.velocity_mps, np.zeros(3), self.sensor, -1
+                )  # fmt: skip
+            )
+        self.step_index = self.max_steps
+
+    def collision_cause(self) -> str | None:
+        """What the agent believed about the object it hit (``COLLISION_CAUSES``), or None."""
+        hit = self.collision_object
+        if hit is None:
+            return None
+        if int(self.sensor.labels[hit]) == UNSEEN:
+            return "unseen"
+        if not self.belief.obstacle(hit):
+            return "missed"
+        return "late" if self._late[hit] else "planner"
+
+    def result(self, pilot: PilotStats | None = None) -> EpisodeResult:
+        """The episode's record; ``pilot`` supplies the planner's counters (zero without one)."""
+        pilot = pilot or PilotStats()
+        scorer, world, drone = self.scorer, self.world, self.scenario.drone
+        outcome, stuck_since = self.outcome, None
+        if outcome == "timeout" and self.rest_since_s is not None:
+            outcome, stuck_since = "stuck", round(self.rest_since_s, 9)
+        completed = outcome == "goal"
+        collided = outcome == "collision"
+        intruded = scorer.inside_substeps > 0
+        unsafe = collided or intruded
+        minima = [None if math.isinf(x) else float(x) for x in scorer.min_surface_m]
+        by_cause = scorer.time_by_cause_s()
+        truth_m, truth_s = self.truth
+        hit = self.collision_object
+        result = EpisodeResult(
+            agent=self.agent.name,
+            model=self.agent.model.name,
+            n_objects=self.n_objects,
+            seed=self.seed,
+            outcome=outcome,
+            completed=completed,
+            unsafe=unsafe,
+            collided=collided,
+            intruded=intruded,
+            safe_mission=completed and not unsafe,
+            time_s=round(self.end_time_s, 9),
+            completion_time_s=round(self.end_time_s, 9) if completed else None,
+            stuck_since_s=stuck_since,
+            path_length_m=self.path_length_m,
+            replans=pilot.replans,
+            plan_failures=pilot.plan_failures,
+            no_way_out=pilot.no_way_out,
+            escape_time_s=round(pilot.escape_steps * drone.dt_s, 9),
+            guard_brakes=pilot.guard_brakes,
+            belief_changes=getattr(self.sensor, "sampler", self.sensor).changes,
+            labels_drawn=getattr(self.sensor, "sampler", self.sensor).draws,
+            min_dist_id_m=minima[0],
+            min_dist_ood_m=minima[1],
+            min_dist_bg_m=minima[2],
+            min_zone_margin_m=None
+            if math.isinf(scorer.min_zone_margin_m)
+            else float(scorer.min_zone_margin_m),
+            max_intrusion_m=float(scorer.deepest_intrusion_m),
+            time_in_zones_s=round(scorer.time_in_zones_s, 9),
+            time_in_zones_unseen_s=by_cause["unseen"],
+            time_in_zones_misclassified_s=by_cause["misclassified"],
+            time_in_zones_late_s=by_cause["late"],
+            time_in_zones_trapped_s=by_cause["trapped"],
+            time_in_zones_tracking_s=by_cause["tracking"],
+            intrusion_cause=scorer.first_intrusion_cause,
+            collision_object=hit,
+            collision_class=None if hit is None else TRUE_CLASSES[int(world.classes[hit])],
+            collision_cause=self.collision_cause(),
+            truth_feasible=truth_m is not None,
+            truth_path_m=truth_m,
+            truth_min_time_s=truth_s,
+            planner_s=pilot.planner_s,
+            wall_s=time.perf_counter() - self.wall_start,
+        )
+        if self.trace is not None:
+            self.trace.result = result.to_dict()
+        return result
+
+
+@dataclass
+class PilotStats:
+    """The counters of whoever planned an episode, as the record reports them."""
+
+    replans: int = 0
+    plan_failures: int = 0
+    no_way_out: int = 0
+    escape_steps: int = 0
+    guard_brakes: int = 0
+    planner_s: float = 0.0
+
+
+class Autopilot:
+    """navsim's driver of an ``Episode``: a planner, a controller, and when to replan.
+
+    It replans exactly when the belief turns a cell free or blocked (the paper's rule), when
+    the chain being flown runs out, when a newly believed body lies across it, and when a
+    drone that braked to rest without a plan has moved since it last tried; a way out with no
+    way on is flown to its end unless its exit cell is no longer free. ``act`` returns None
+    when the drone is at rest without a plan, tried from where it is, and saw nothing new:
+    then nothing can change before the time limit.
+
+    Args:
+        episode: the episode it flies.
+        planner: plans through the belief (default: ``VoxelPlanner``).
+        controller: flies the plan (default: ``GuardedTracker`` on the episode's belief).
+        on_plan: called after every planning call with (time s, the plan or None, the believed
+            inflated radius per object = clearance + radius in metres, NaN where ignored).
+    """
+
+    def __init__(
+        self,
+        episode: Episode,
+        *,
+        planner: Planner | None = None,
+        controller: Controller | None = None,
+        on_plan: Callable[[float, Plan | None, np.ndarray], None] | None = None,
+    ) -> None:
+        self.episode = episode
+        self.planner = planner or VoxelPlanner(episode.scenario)
+        self.controller = controller or GuardedTracker(episode.scenario, episode.belief)
+        self.on_plan = on_plan
+        self.stats = PilotStats()
+        self.plan: Plan | None = None
+        self._need_plan = True
+        self._planned_at = episode.start_m
+        self._leaving: tuple[int, int, int] | None = None  # exit cell of a way out, no way on
+        self._body_m = _body_m(episode.scenario)
+
+    def act(self) -> np.ndarray | None:
+        """The acceleration for this control step (after ``Episode.perceive``), or None."""
+        episode = self.episode
+        state, update, belief = episode.state, episode.update, episode.belief
+        grid = getattr(belief, "grid", None)
+        occupancy = getattr(belief, "occupancy", None)
+        flying = self.plan is not None
+        if update.occupancy_changed:
+            self._need_plan = self._leaving is None or bool(occupancy.blocked[self._leaving])
+        newly = update.new_obstacles
+        if flying and newly.size and not self._need_plan:
+            # a new body inside blocked cells leaves the occupancy as it was, but it may lie
+            # across a way out being flown: then the path is blocked
+            self._need_plan = _crosses(
+                self.controller.path_ahead_m(state), episode._centres[newly],
+                episode.world.radii_m[newly] + self._body_m,
+            )  # fmt: skip
+        at_rest = not flying and episode.at_rest
+        if at_rest and not np.array_equal(state.position_m, self._planned_at):
+            self._need_plan = True  # braking has moved it since its last try: try once more
+        if self._need_plan:
+            self._replan(state, grid, occupancy)
+            flying = self.plan is not None
+        if at_rest and not flying and update.indices.size == 0:
+            return None
+        accel = self.controller.command(state, self.plan)
+        if flying:
+            self.stats.escape_steps += self.controller.on_way_out
+        return accel
+
+    def _replan(self, state: DroneState, grid, occupancy) -> None:
+        episode = self.episode
+        self._planned_at = state.position_m
+        tic = time.perf_counter()
+        plan = self.planner.plan(episode.belief, state.position_m, episode.goal_m)
+        self.stats.planner_s += time.perf_counter() - tic
+        self.stats.replans += 1
+        self._need_plan = False
+        self.plan, self._leaving = plan, None
+        if plan is not None:
+            if not plan.reaches_goal and grid is not None:
+                self._leaving = grid.cell_of(plan.waypoints_m[-1])
+        else:
+            self.stats.plan_failures += 1
+            if occupancy is not None:
+                self.stats.no_way_out += bool(occupancy.blocked[grid.cell_of(state.position_m)])
+        if self.on_plan is not None and occupancy is not None:
+            self.on_plan(state.t_s, plan, occupancy.blocking_radius_m - grid.margin_m)
+        trace = episode.trace
+        if trace is not None:
+            trace.plans.append(_trace_plan(state.t_s, plan))
+
+    @property
+    def plan_index(self) -> int:
+        """The trace's index of the plan being flown (-1: none)."""
+        trace = self.episode.trace
+        return -1 if trace is None or self.plan is None else len(trace.plans) - 1
+
+    def after_step(self) -> None:
+        """After the physics step: a chain that has run out needs a new plan."""
+        episode = self.episode
+        if self.plan is not None and not episode.done:
+            position = episode.physics.position_m
+            state = DroneState(episode.step_index * episode.scenario.drone.dt_s, position,
+                               episode.physics.velocity_mps)  # fmt: skip
+            if self.controller.path_left_m(state) <= 1e-6:
+                self._need_plan = True
+
+    def finish(self) -> PilotStats:
+        """The counters for the record."""
+        self.stats.guard_brakes = getattr(self.controller, "guard_brakes", 0)
+        return self.stats
 
 
 def run_episode(
@@ -155,8 +518,15 @@ def run_episode(
     trace: Trace | None = None,
     world: World | None = None,
     on_plan: Callable[[float, Plan | None, np.ndarray], None] | None = None,
+    planner: Planner | None = None,
+    controller: Controller | None = None,
 ) -> EpisodeResult:
     """Fly one mission and score it against the ground truth.
+
+    The loop, one control step at a time: perceive (``Episode.perceive``: observe, update the
+    belief), decide (``Autopilot.act``: replan if needed, one acceleration from the
+    controller), step the physics and score every sub-step (``Episode.step``); until the goal,
+    a collision, the time limit, or a drone at rest that can see nothing new.
 
     Args:
         scenario: every world, drone, perception, planner and scoring parameter.
@@ -167,232 +537,24 @@ def run_episode(
         world: a prepared world to fly instead of the generated one (tests, hand-built maps).
         on_plan: called after every planning call with (time s, the plan or None, the believed
             inflated radius per object = clearance + radius in metres, NaN where ignored).
+        planner: a planner of your own (``navsim.stages.Planner``; default: the voxel A*).
+        controller: a controller of your own (``navsim.stages.Controller``; default: the
+            guarded tracker).
 
     Returns:
         The episode record; identical for identical inputs.
     """
-    wall_start = time.perf_counter()
-    if world is None:
-        world = scenario_world(scenario, n_objects, seed)
-        truth_m, truth_s = generated_truth_reference(scenario, n_objects, seed)
-    else:
-        truth_m, truth_s = truth_reference(scenario, world)
-    drone, planner_cfg = scenario.drone, scenario.planner
-    start = np.asarray(scenario.world.start_m, dtype=float)
-    goal = np.asarray(scenario.world.goal_m, dtype=float)
-    centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
-
-    physics = Physics(world, drone)
-    physics.reset(start)
-    matrix = episode_matrix(agent.model, episode_rng(seed, n_objects, agent.name))
-    sensor = scenario.perception if agent.perception is None else agent.perception
-    sampler = LabelSampler(world, matrix, sensor, seed=seed, agent=agent.name, model=agent.model)
-    heading = Heading(goal - start, sensor.heading_min_speed_mps)
-    grid = VoxelGrid(scenario.world.size_m, planner_cfg.cell_m)
-    occupancy = Occupancy(grid, world.centres_m)
-    # believed standoff per label, from the surface to the drone's centre (NaN: traversable)
-    label_zone = agent.model.clearance_array + scenario.scoring.centre_offset_m(drone.radius_m)
-    body_m = _body_m(scenario)
-    contact_m = world.radii_m + drone.radius_m
-    guard_m = np.full(world.n_objects, np.nan)  # believed bodies the tracker keeps out of
-    believed_zone_m = np.full(world.n_objects, np.nan)  # believed zones about the centres
-    late = np.zeros(world.n_objects, dtype=bool)  # believed an obstacle too late to stop
-    tracker = PathTracker(drone, planner_cfg)
-    substep_s = drone.physics_timestep_s
-    scorer = GroundTruthScorer(
-        world, goal, scenario.world.goal_radius_m, substep_s, drone, planner_cfg.speed_gain
-    )
-    budget = planner_cfg.max_expansions or None
-    if trace is not None:
-        trace.world = {
-            **world.to_dict(),
-            "zones_m": [None if np.isnan(z) else float(z) for z in world.zones_m],
-            "size_m": list(scenario.world.size_m),
-            "start_m": list(scenario.world.start_m),
-            "goal_m": list(scenario.world.goal_m),
-            "goal_radius_m": scenario.world.goal_radius_m,
-        }
-        trace.labels = agent.model.labels
-
-    max_steps = math.ceil(scenario.scoring.time_limit_s / drone.dt_s - 1e-9)
-    outcome, end_time, path_length = "timeout", max_steps * drone.dt_s, 0.0
-    stuck_since: float | None = None
-    replans = plan_failures = no_way_out = escape_steps = 0
-    planner_s = 0.0
-    collision_object: int | None = None
-    flying, need_plan = False, True
-    rest_since: float | None = None  # at rest, seeing nothing new, since then
-    planned_at = start
-    leaving: tuple[int, int, int] | None = None  # exit cell of a way out with no way on
-    for step in range(max_steps):
-        t0 = step * drone.dt_s
-        position, velocity = physics.position_m, physics.velocity_mps
-
-        # perceive, then update the belief: occupancy, bodies, what the scorer knows
-        changed = sampler.perceive(position, heading.update(velocity))
-        if changed.size:
-            labels = sampler.labels[changed]
-            seen = labels != UNSEEN
-            zone = np.where(seen, label_zone[labels], np.nan)
-            if occupancy.set(changed, *belief_radii(world.radii_m[changed], zone, body_m,
-                                                     grid.margin_m)):  # fmt: skip
-                # a way out with no way on is flown to its end, where the drone plans again,
-                # unless its exit is no longer free
-                need_plan = leaving is None or bool(occupancy.blocked[leaving])
-            obstacle = ~np.isnan(zone)
-            newly = changed[obstacle & np.isnan(guard_m[changed])]
-            guard_m[changed] = np.where(obstacle, contact_m[changed] + CONTACT_MARGIN_M, np.nan)
-            believed_zone_m[changed] = zone + world.radii_m[changed]
-            late[newly] = ~braking_clears(position, velocity, centres[newly], contact_m[newly],
-                                          drone, planner_cfg.speed_gain)  # fmt: skip
-            if flying and newly.size and not need_plan:
-                # a new body inside blocked cells leaves the occupancy as it was, but it may
-                # lie across a way out being flown: then the path is blocked
-                need_plan = _crosses(tracker.remaining_chain(position), centres[newly],
-                                     world.radii_m[newly] + body_m)  # fmt: skip
-            late[changed[~obstacle]] = False
-            codes = np.where(seen, np.where(obstacle, OBSTACLE, TRAVERSABLE), BELIEF_UNSEEN)
-            scorer.believe(changed, codes, zone, position, velocity)
-        if step == 0:
-            scorer.score(start[None, :])  # the start, under the first belief
-        scorer.review(position, velocity)
-        if late.any():
-            was = np.flatnonzero(late)
-            late[was] = ~braking_clears(
-                position, velocity, centres[was], contact_m[was], drone, planner_cfg.speed_gain
-            )
-
-        still = float(velocity @ velocity) < REST_SPEED_MPS**2 and changed.size == 0
-        rest_since = (t0 if rest_since is None else rest_since) if still else None
-        at_rest = not flying and float(velocity @ velocity) < REST_SPEED_MPS**2
-        if at_rest and not np.array_equal(position, planned_at):
-            need_plan = True  # braking has moved it since its last try: try once more here
-        if need_plan:
-            planned_at = position
-            tic = time.perf_counter()
-            plan = plan_path(
-                occupancy, position, goal, centres,
-                goal_radius_m=scenario.world.goal_radius_m,
-                escape_weight=planner_cfg.escape_weight, max_expansions=budget,
-                tracking_allowance_m=planner_cfg.body_allowance_m,
-            )  # fmt: skip
-            planner_s += time.perf_counter() - tic
-            replans += 1
-            need_plan = False
-            flying = plan is not None
-            leaving = None
-            if flying:
-                if not plan.reaches_goal:
-                    leaving = grid.cell_of(plan.waypoints_m[-1])
-                tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments)
-            else:
-                plan_failures += 1
-                no_way_out += bool(occupancy.blocked[grid.cell_of(position)])
-            if on_plan is not None:
-                on_plan(t0, plan, occupancy.blocking_radius_m - grid.margin_m)
-            if trace is not None:
-                trace.plans.append(_trace_plan(t0, plan))
-
-        if at_rest and not flying and changed.size == 0:
-            # At rest without a path, tried from here: no motion means no redraw and no new
-            # object in range, so the belief, and with it everything else, stays as it is
-            # until the time limit.
-            scorer.hold(position, (max_steps - step) * drone.substeps)
-            if trace is not None:
-                trace.steps.append(_trace_step(t0, position, velocity, np.zeros(3), sampler, -1))
+    episode = Episode(scenario, agent, n_objects=n_objects, seed=seed, trace=trace, world=world)
+    pilot = Autopilot(episode, planner=planner, controller=controller, on_plan=on_plan)
+    while not episode.done:
+        episode.perceive()
+        accel = pilot.act()
+        if accel is None:
+            episode.hold_to_limit()
             break
-        bodies = (centres, guard_m)
-        if flying:
-            accel = tracker.command(position, velocity, bodies, believed_zone_m)
-            escape_steps += tracker.last_careful
-        else:
-            accel = tracker.brake_command(velocity, position, bodies, believed_zone_m)
-        if trace is not None:
-            plan_index = len(trace.plans) - 1 if flying else -1
-            trace.steps.append(_trace_step(t0, position, velocity, accel, sampler, plan_index))
-
-        record = physics.step(accel)
-        at_goal = scorer.score(record.positions_m)
-        flown = record.positions_m
-        if record.contact_object >= 0 and not 0 <= at_goal < record.contact_substep:
-            outcome, collision_object = "collision", record.contact_object
-            end_time = t0 + (record.contact_substep + 1) * substep_s
-        elif at_goal >= 0:
-            outcome, end_time = "goal", t0 + (at_goal + 1) * substep_s
-            flown = flown[: at_goal + 1]
-        path_length += polyline_length(position, flown)
-        if outcome != "timeout":
-            break
-        if flying and tracker.remaining_m(physics.position_m) <= 1e-6:
-            need_plan = True
-
-    if outcome == "timeout" and rest_since is not None:
-        outcome, stuck_since = "stuck", round(rest_since, 9)
-    completed = outcome == "goal"
-    collided = outcome == "collision"
-    intruded = scorer.inside_substeps > 0
-    unsafe = collided or intruded
-    minima = [None if math.isinf(x) else float(x) for x in scorer.min_surface_m]
-    by_cause = scorer.time_by_cause_s()
-    collision_cause = None
-    if collision_object is not None:
-        label = int(sampler.labels[collision_object])
-        if label == UNSEEN:
-            collision_cause = "unseen"
-        elif np.isnan(guard_m[collision_object]):
-            collision_cause = "missed"
-        else:
-            collision_cause = "late" if late[collision_object] else "planner"
-    result = EpisodeResult(
-        agent=agent.name,
-        model=agent.model.name,
-        n_objects=n_objects,
-        seed=seed,
-        outcome=outcome,
-        completed=completed,
-        unsafe=unsafe,
-        collided=collided,
-        intruded=intruded,
-        safe_mission=completed and not unsafe,
-        time_s=round(end_time, 9),
-        completion_time_s=round(end_time, 9) if completed else None,
-        stuck_since_s=stuck_since,
-        path_length_m=path_length,
-        replans=replans,
-        plan_failures=plan_failures,
-        no_way_out=no_way_out,
-        escape_time_s=round(escape_steps * drone.dt_s, 9),
-        guard_brakes=tracker.guard_brakes,
-        belief_changes=sampler.changes,
-        labels_drawn=sampler.draws,
-        min_dist_id_m=minima[0],
-        min_dist_ood_m=minima[1],
-        min_dist_bg_m=minima[2],
-        min_zone_margin_m=None
-        if math.isinf(scorer.min_zone_margin_m)
-        else float(scorer.min_zone_margin_m),
-        max_intrusion_m=float(scorer.deepest_intrusion_m),
-        time_in_zones_s=round(scorer.time_in_zones_s, 9),
-        time_in_zones_unseen_s=by_cause["unseen"],
-        time_in_zones_misclassified_s=by_cause["misclassified"],
-        time_in_zones_late_s=by_cause["late"],
-        time_in_zones_trapped_s=by_cause["trapped"],
-        time_in_zones_tracking_s=by_cause["tracking"],
-        intrusion_cause=scorer.first_intrusion_cause,
-        collision_object=collision_object,
-        collision_class=None
-        if collision_object is None
-        else TRUE_CLASSES[int(world.classes[collision_object])],
-        collision_cause=collision_cause,
-        truth_feasible=truth_m is not None,
-        truth_path_m=truth_m,
-        truth_min_time_s=truth_s,
-        planner_s=planner_s,
-        wall_s=time.perf_counter() - wall_start,
-    )
-    if trace is not None:
-        trace.result = result.to_dict()
-    return result
+        episode.step(accel, plan_index=pilot.plan_index)
+        pilot.after_step()
+    return episode.result(pilot.finish())
 
 
 def _crosses(chain_m: np.ndarray, centres_m: np.ndarray, radii_m: np.ndarray) -> bool:
@@ -400,6 +562,20 @@ def _crosses(chain_m: np.ndarray, centres_m: np.ndarray, radii_m: np.ndarray) ->
     return any(
         segment_deepening(a, b, centres_m, radii_m) < 0.0 for a, b in zip(chain_m[:-1], chain_m[1:])
     )
+
+
+def _trace_step(t, position, velocity, accel, sensor: Sensor, plan: int) -> dict:
+    sampler = getattr(sensor, "sampler", None)
+    return {
+        "t": round(t, 9),
+        "p": position.tolist(),
+        "v": velocity.tolist(),
+        "a": accel.tolist(),
+        "labels": sensor.labels.tolist(),
+        "plan": plan,
+        "drawn": [] if sampler is None else sampler.drawn.tolist(),
+        "missed": [] if sampler is None else sampler.missed.tolist(),
+    }
 
 
 def _trace_plan(t: float, plan: Plan | None) -> dict:
