@@ -15,6 +15,8 @@ from, and give identical records.
 
 from __future__ import annotations
 
+import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -281,3 +283,35 @@ class GuardedTracker:
     def path_ahead_m(self, state: DroneState) -> np.ndarray:
         """The drone's position, then the waypoints ahead of its segment."""
         return self.tracker.remaining_chain(state.position_m)
+
+
+@dataclass(frozen=True)
+class Stages:
+    """A planner and/or a controller of your own for every episode of a sweep.
+
+    Each factory is called once per episode, in the worker that flies it (a class is a
+    factory): ``planner(scenario)`` -> a ``Planner``, ``controller(scenario)`` -> a
+    ``Controller``; None keeps navsim's own. Factories travel to worker processes by pickle
+    (cloudpickle), so a class defined in a script works too.
+
+    Attributes:
+        name: names the combination; it keys the results store with the scenario, so a
+            folder never mixes rows of different stages (``key``).
+        planner: factory of the planner, or None.
+        controller: factory of the controller, or None.
+    """
+
+    name: str
+    planner: Callable[[Scenario], Planner] | None = None
+    controller: Callable[[Scenario], Controller] | None = None
+
+    def key(self, scenario_hash: str) -> str:
+        """The store key of the scenario flown with these stages (SHA-256 of both)."""
+        text = f"{scenario_hash}|stages:{self.name}"
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def build(self, scenario: Scenario) -> tuple[Planner | None, Controller | None]:
+        """One episode's planner and controller (None: navsim's own)."""
+        planner = None if self.planner is None else self.planner(scenario)
+        controller = None if self.controller is None else self.controller(scenario)
+        return planner, controller

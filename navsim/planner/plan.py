@@ -21,7 +21,8 @@ class Plan:
     Attributes:
         waypoints_m: (K, 3) the drone's position, then shortened cell centres, then the goal
             (or, for a plan that only leaves the blocked region, its exit cell's centre).
-        grid: the A* result it came from (cells, cost, expansions).
+        grid: the A* result it came from (cells, cost, expansions); None for a plan made
+            some other way (a user's planner).
         escape_segments: how many leading segments pass inside a blocking sphere (clearance +
             radius + margin): the way out, to be flown closely. A line-of-sight shortcut out
             of a blocked cell keeps every blocking radius and is not among them.
@@ -30,7 +31,7 @@ class Plan:
     """
 
     waypoints_m: np.ndarray
-    grid: PlanResult
+    grid: PlanResult | None = None
     escape_segments: int = 0
     reaches_goal: bool = True
 

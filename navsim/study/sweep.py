@@ -26,6 +26,7 @@ import joblib
 from navsim.agents import Agent
 from navsim.config import Scenario
 from navsim.episode import run_episode
+from navsim.stages import Stages
 from navsim.study.scenario import ScenarioFile
 from navsim.study.store import ResultStore, check_folder
 from navsim.study.workers import Lost, WorkerPool
@@ -97,12 +98,22 @@ def _injected_fault(cell: Cell) -> None:
                 time.sleep(3600)
 
 
-def run_cell(scenario: Scenario, scenario_hash: str, agent: Agent, cell: Cell) -> dict:
+def run_cell(
+    scenario: Scenario,
+    scenario_hash: str,
+    agent: Agent,
+    cell: Cell,
+    stages: Stages | None = None,
+) -> dict:
     """Run one episode; never raises: a failure becomes a row with status 'error'."""
     key = _cell_key(scenario_hash, agent, cell)
     _injected_fault(cell)
     try:
-        result = run_episode(scenario, agent, n_objects=cell.n_objects, seed=cell.seed)
+        planner, controller = (None, None) if stages is None else stages.build(scenario)
+        result = run_episode(
+            scenario, agent, n_objects=cell.n_objects, seed=cell.seed, planner=planner,
+            controller=controller,
+        )  # fmt: skip
     except Exception:  # noqa: BLE001 - the sweep records every failure and goes on
         return {**key, "status": "error", "error": traceback.format_exc()}
     return {**result.to_dict(), **key, "status": "ok", "error": None}
@@ -144,6 +155,7 @@ def run_sweep(
     command: str = "",
     episode_timeout_s: float | None = None,
     recompute: bool = False,
+    stages: Stages | None = None,
 ) -> SweepOutcome:
     """Run every missing episode of ``spec`` into the store in ``folder``.
 
@@ -161,6 +173,8 @@ def run_sweep(
             it is stopped and stored as an error row.
         recompute: delete every stored row first and run the whole grid (also accepts a folder
             written by another navsim version).
+        stages: a planner and/or controller of your own for every episode (``Stages``); the
+            store is then keyed by the scenario and the stages' name together.
 
     Raises:
         StoreMismatch: ``folder`` holds another scenario's results, or (without ``recompute``)
@@ -174,7 +188,7 @@ def run_sweep(
         raise ValueError("the dask backend needs --scheduler ADDRESS")
     if backend == "dask" and episode_timeout_s is not None:
         raise ValueError("an episode time limit needs the loky backend")
-    scenario_hash = spec.content_hash
+    scenario_hash = spec.content_hash if stages is None else stages.key(spec.content_hash)
     check_folder(folder, scenario_hash, recompute=recompute)
     client = _dask_client(scheduler) if backend == "dask" else None
     store = ResultStore(
@@ -183,10 +197,12 @@ def run_sweep(
         scenario_text=spec.text,
         scenario_name=spec.scenario.name,
         recompute=recompute,
-        extra={"added_agents": json.dumps(spec.added_agents)} if spec.added_agents else None,
+        extra=_manifest_extra(spec, stages),
     )
     try:
-        return _run(spec, store, jobs, client, progress, command, episode_timeout_s)
+        return _run(
+            spec, store, scenario_hash, jobs, client, progress, command, episode_timeout_s, stages
+        )
     finally:
         store.close()
         if client is not None:
@@ -215,17 +231,28 @@ def worker_count(jobs: int | None, episodes: int) -> int:
     return max(1, min(jobs or os.cpu_count() or 1, episodes))
 
 
+def _manifest_extra(spec: ScenarioFile, stages: Stages | None) -> dict[str, str] | None:
+    extra = {}
+    if spec.added_agents:
+        extra["added_agents"] = json.dumps(spec.added_agents)
+    if stages is not None:
+        extra["stages"] = stages.name
+    return extra or None
+
+
 def _run(
     spec: ScenarioFile,
     store: ResultStore,
+    scenario_hash: str,
     jobs: int | None,
     client: Client | None,
     progress: bool,
     command: str,
     episode_timeout_s: float | None,
+    stages: Stages | None,
 ) -> SweepOutcome:
     store.mark_started(command)
-    done = store.done_keys(spec.content_hash)
+    done = store.done_keys(scenario_hash)
     cells = grid(spec)
     todo = [c for c in cells if (c.agent, c.n_objects, c.seed) not in done]
     start = time.perf_counter()
@@ -234,7 +261,7 @@ def _run(
         workers=0 if client is not None else worker_count(jobs, len(todo)),
     )  # fmt: skip
     bar = _progress_bar(len(todo), progress)
-    rows = _execute(spec, todo, jobs, client, episode_timeout_s)
+    rows = _execute(spec, scenario_hash, todo, jobs, client, episode_timeout_s, stages)
     try:
         for row in rows:
             store.put(row)
@@ -262,10 +289,12 @@ def _count(outcome: SweepOutcome, row: dict) -> None:
 
 def _execute(
     spec: ScenarioFile,
+    scenario_hash: str,
     todo: list[Cell],
     jobs: int | None,
     client: Client | None,
     episode_timeout_s: float | None,
+    stages: Stages | None,
 ) -> Iterator[dict]:
     """Rows of ``todo`` as they finish, in completion order.
 
@@ -274,10 +303,9 @@ def _execute(
     """
     if not todo:
         return
-    scenario_hash = spec.content_hash
 
     def arguments(c: Cell) -> tuple:
-        return spec.scenario, scenario_hash, spec.agents[c.agent], c
+        return spec.scenario, scenario_hash, spec.agents[c.agent], c, stages
 
     if client is not None:
         tasks = (joblib.delayed(run_cell)(*arguments(c)) for c in todo)
