@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import signal
 import sys
 import time
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import cloudpickle
 import joblib
 
 from navsim.agents import Agent
@@ -103,12 +105,18 @@ def run_cell(
     scenario_hash: str,
     agent: Agent,
     cell: Cell,
-    stages: Stages | None = None,
+    stages: Stages | bytes | None = None,
 ) -> dict:
-    """Run one episode; never raises: a failure becomes a row with status 'error'."""
+    """Run one episode; never raises: a failure becomes a row with status 'error'.
+
+    ``stages`` may come cloudpickled (bytes), as they travel to worker processes: a class
+    defined in the user's own script does not import there by name.
+    """
     key = _cell_key(scenario_hash, agent, cell)
     _injected_fault(cell)
     try:
+        if isinstance(stages, bytes):
+            stages = pickle.loads(stages)
         planner, controller = (None, None) if stages is None else stages.build(scenario)
         result = run_episode(
             scenario, agent, n_objects=cell.n_objects, seed=cell.seed, planner=planner,
@@ -303,9 +311,10 @@ def _execute(
     """
     if not todo:
         return
+    shipped = None if stages is None else cloudpickle.dumps(stages)
 
     def arguments(c: Cell) -> tuple:
-        return spec.scenario, scenario_hash, spec.agents[c.agent], c, stages
+        return spec.scenario, scenario_hash, spec.agents[c.agent], c, shipped
 
     if client is not None:
         tasks = (joblib.delayed(run_cell)(*arguments(c)) for c in todo)
