@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from navsim.config import TRUE_CLASSES, Scenario, ScoringConfig, WorldConfig
 from navsim.seeding import world_rng
+from navsim.spatial import SphereIndex, build_index
 
 ID, OOD, BG = 0, 1, 2
 """Integer codes of the true classes, the row indices of a confusion matrix."""
@@ -42,6 +46,11 @@ class World:
     def physical(self) -> np.ndarray:
         """(N,) True where the drone can hit the object (id and ood; bg is traversable)."""
         return self.classes != BG
+
+    @functools.cached_property
+    def index(self) -> SphereIndex:
+        """The spatial index of the centres (``navsim.spatial``), built on first use."""
+        return build_index(self.centres_m, self.radii_m, self.config.size_m)
 
     def class_names(self) -> list[str]:
         """The true class of every object as a name."""
@@ -113,18 +122,58 @@ def generate_world(
     lo, hi = config.radius_range_m
     centres = np.empty((n_objects, 3))
     radii = np.empty(n_objects)
-    for i in range(n_objects):
-        for _ in range(config.max_redraws):
-            centre = rng.uniform(0.0, 1.0, 3) * size
-            radius = rng.uniform(lo, hi)
-            keep_out = radius + (0.0 if np.isnan(zones[i]) else zones[i])
-            if np.isnan(zones[i]) or np.all(np.linalg.norm(endpoints - centre, axis=1) >= keep_out):
-                break
-        else:
+    # Each draw takes four uniforms from the stream (centre x, y, z, then the radius), exactly
+    # as rng.uniform(0, 1, 3) * size and rng.uniform(lo, hi) would; they are drawn in blocks and
+    # the compiled loop takes them in order, so a block boundary changes nothing.
+    placed, used, stream = 0, 0, np.empty(0)
+    while placed < n_objects:
+        stream, used = np.concatenate([stream[used:], rng.random(4 * (n_objects - placed) + 64)]), 0
+        placed, used, failed = _place(
+            stream, used, placed, centres, radii, zones, size, endpoints, float(lo), float(hi),
+            config.max_redraws,
+        )  # fmt: skip
+        if failed:
+            i = placed
             raise ValueError(
                 f"object {i} ({TRUE_CLASSES[classes[i]]}) could not be placed clear of the "
                 f"start and goal in {config.max_redraws} draws"
             )
-        centres[i] = centre
-        radii[i] = radius
     return World(config=config, centres_m=centres, radii_m=radii, classes=classes, zones_m=zones)
+
+
+@numba.njit(cache=True)
+def _place(stream, used, placed, centres, radii, zones, size, endpoints, lo, hi, max_draws):
+    """Place objects from ``placed`` on with the uniforms ``stream[used:]``, in order.
+
+    An object is redrawn while the start or the goal lies within its radius plus its zone.
+    Returns (objects placed, uniforms used, True when one failed ``max_draws`` draws); stops
+    early, with the object's draws so far not counted, when the stream runs out.
+    """
+    n = centres.shape[0]
+    while placed < n:
+        zone = zones[placed]
+        start = used
+        for _ in range(max_draws):
+            if used + 4 > stream.size:
+                return placed, start, False
+            x = stream[used] * size[0]
+            y = stream[used + 1] * size[1]
+            z = stream[used + 2] * size[2]
+            radius = lo + (hi - lo) * stream[used + 3]
+            used += 4
+            if zone != zone:
+                break
+            keep_out = radius + zone
+            clear = True
+            for e in range(endpoints.shape[0]):
+                dx, dy, dz = endpoints[e, 0] - x, endpoints[e, 1] - y, endpoints[e, 2] - z
+                if not math.sqrt(dx * dx + dy * dy + dz * dz) >= keep_out:
+                    clear = False
+            if clear:
+                break
+        else:
+            return placed, used, True
+        centres[placed, 0], centres[placed, 1], centres[placed, 2] = x, y, z
+        radii[placed] = radius
+        placed += 1
+    return placed, used, False

@@ -109,3 +109,40 @@ def test_zones_to_the_drones_surface_grow_by_its_radius_and_keep_start_and_goal_
             - world.radii_m[zoned][:, None]
         )
         assert np.all(surface_distance >= world.zones_m[zoned][:, None])
+
+
+def reference_world(config, scoring, n_objects, seed):
+    """The draws one object at a time, as rng.uniform calls (the compiled loop's reference)."""
+    from navsim.config import TRUE_CLASSES
+    from navsim.seeding import world_rng
+
+    classes = generate_world(config, scoring, n_objects, seed).classes
+    zones = [scoring.zone(TRUE_CLASSES[c]) for c in classes]
+    rng = world_rng(seed, n_objects)
+    size = np.asarray(config.size_m, dtype=float)
+    ends = np.array([config.start_m, config.goal_m], dtype=float)
+    centres, radii = np.empty((n_objects, 3)), np.empty(n_objects)
+    for i in range(n_objects):
+        while True:
+            centre = rng.uniform(0.0, 1.0, 3) * size
+            radius = rng.uniform(*config.radius_range_m)
+            if zones[i] is None or np.all(
+                np.linalg.norm(ends - centre, axis=1) >= radius + zones[i]
+            ):
+                break
+        centres[i], radii[i] = centre, radius
+    return centres, radii
+
+
+@pytest.mark.parametrize(
+    ("size", "n", "seed"), [((80.0, 80.0, 24.0), 240, 3), ((20.0, 20.0, 10.0), 300, 1)]
+)
+def test_the_compiled_placement_draws_what_one_draw_at_a_time_does(size, n, seed):
+    # the small box rejects most draws near its start and goal: many redraws, several blocks
+    config = WorldConfig(
+        size_m=size, start_m=(2.0, size[1] / 2, 5.0), goal_m=(18.0, size[1] / 2, 5.0)
+    )
+    world = generate_world(config, ScoringConfig(), n, seed)
+    centres, radii = reference_world(config, ScoringConfig(), n, seed)
+    np.testing.assert_array_equal(world.centres_m, centres)
+    np.testing.assert_array_equal(world.radii_m, radii)
