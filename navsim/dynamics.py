@@ -27,6 +27,7 @@ import numpy as np
 
 from navsim.config import DroneConfig, PlannerConfig
 from navsim.geometry import segment_deepening
+from navsim.spatial import SphereIndex, near_point
 
 BRAKE_FRACTION = 0.8
 """Share of max_accel the speed profile plans to brake with; the rest is left for steering."""
@@ -70,9 +71,18 @@ class PathTracker:
     Args:
         drone: limits and control step.
         planner: lookahead, corner speed and speed-loop gain.
+        index: optional spatial index of the centres the guards are given (``navsim.spatial``).
+            With it, and with ``max_radius_m`` on each call, the guards test only the spheres
+            within reach of the step: every command they weigh has |a| <= max_accel, so its step
+            and its braking ray stay within |v| dt + max_accel dt^2 / 2 + the stopping distance
+            from |v| + max_accel dt of the drone, and a sphere whose centre is farther than that
+            plus its radius can neither be entered nor be the nearest. The commands are the
+            ones testing every sphere gives.
     """
 
-    def __init__(self, drone: DroneConfig, planner: PlannerConfig) -> None:
+    def __init__(
+        self, drone: DroneConfig, planner: PlannerConfig, index: SphereIndex | None = None
+    ) -> None:
         self.dt_s = drone.dt_s
         self.max_accel = drone.max_accel_mps2
         self.max_speed = drone.max_speed_mps * _SPEED_GUARD
@@ -80,6 +90,7 @@ class PathTracker:
         self.lookahead = planner.lookahead_m
         self.corner_speed = min(planner.corner_speed_mps, self.max_speed)
         self.gain = min(1.0, planner.speed_gain)
+        self._index = index
         self._waypoints = np.zeros((0, 3))
         self._segment = 0
         self._careful = 0
@@ -107,6 +118,7 @@ class PathTracker:
         position_m: np.ndarray | None = None,
         bodies: tuple[np.ndarray, np.ndarray] | None = None,
         zones_m: np.ndarray | None = None,
+        max_radius_m: float | None = None,
     ) -> np.ndarray:
         """The acceleration that brings the drone toward hover as fast as allowed.
 
@@ -116,17 +128,15 @@ class PathTracker:
         ``zones_m`` too (believed zone radius per object about the same centres, NaN where
         none), a drone whose braking ray would enter a believed zone brakes partly away from
         it instead, where that enters less deeply and keeps the bodies: it hovers at the edge
-        of the zone rather than inside.
+        of the zone rather than inside. ``max_radius_m`` (at least every finite radius of
+        ``bodies`` and ``zones_m``) lets a tracker with an index test only what is near.
         """
         brake = clip_norm(-self.gain * velocity_mps / self.dt_s, self.max_accel)
         if bodies is None or position_m is None:
             return brake
-        p = np.asarray(position_m, dtype=np.float64)
-        v = np.asarray(velocity_mps, dtype=np.float64)
-        limits = (self.dt_s, self.max_accel, self.gain, self.max_speed)
-        if zones_m is not None and _step_keeps_out(p, v, brake, bodies[0], bodies[1], *limits[:3]):
-            return _zone_guard(p, v, brake, brake, bodies[0], bodies[1], zones_m, *limits)[0]
-        return _guarded(p, v, brake, brake, bodies[0], bodies[1], *limits)[0]
+        mode = _BRAKE if zones_m is None else _BRAKE_IN_ZONES
+        return self._guard(position_m, velocity_mps, brake, brake, bodies, zones_m, max_radius_m,
+                           mode)[0]  # fmt: skip
 
     def command(
         self,
@@ -134,6 +144,7 @@ class PathTracker:
         velocity_mps: np.ndarray,
         bodies: tuple[np.ndarray, np.ndarray] | None = None,
         zones_m: np.ndarray | None = None,
+        max_radius_m: float | None = None,
     ) -> np.ndarray:
         """The acceleration (m/s^2) to hold over the next control step.
 
@@ -149,6 +160,8 @@ class PathTracker:
                 centimetres of a zone, a command whose step and braking would enter a zone the
                 drone is outside of gives way to a brake, bent away from that zone where that
                 enters less (never a body); the count is ``zone_brakes``.
+            max_radius_m: an upper bound on every finite radius of ``bodies`` and ``zones_m``;
+                with the tracker's index, only the spheres within reach are tested.
         """
         careful = self._segment < self._careful
         self.last_careful = careful
@@ -169,18 +182,36 @@ class PathTracker:
         )
         if bodies is None:
             return accel
-        p = np.asarray(position_m, dtype=np.float64)
         v = np.asarray(velocity_mps, dtype=np.float64)
         brake = clip_norm(-self.gain * v / self.dt_s, self.max_accel)
-        limits = (self.dt_s, self.max_accel, self.gain, self.max_speed)
-        guarded, replaced = _guarded(p, v, accel, brake, bodies[0], bodies[1], *limits)
+        mode = _TRACK_CAREFULLY if careful and zones_m is not None else _TRACK
+        guarded, replaced, changed = self._guard(position_m, v, accel, brake, bodies, zones_m,
+                                                 max_radius_m, mode)  # fmt: skip
         self.guard_brakes += replaced
-        if careful and zones_m is not None and not replaced:
-            guarded, changed = _zone_guard(
-                p, v, guarded, brake, bodies[0], bodies[1], zones_m, *limits
-            )
-            self.zone_brakes += changed
+        self.zone_brakes += changed
         return guarded
+
+    def _guard(self, position_m, velocity_mps, accel, brake, bodies, zones_m, max_radius_m,
+               mode):  # fmt: skip
+        """``_guard_near`` with this tracker's limits and index: (command, replaced, changed)."""
+        centres, radii = bodies
+        indexed = self._index is not None and max_radius_m is not None and not self._index.whole
+        return _guard_near(
+            np.asarray(position_m, dtype=np.float64),
+            np.asarray(velocity_mps, dtype=np.float64),
+            accel,
+            brake,
+            np.ascontiguousarray(centres, dtype=np.float64),
+            radii,
+            radii if zones_m is None else zones_m,
+            mode,
+            self._index.arrays if indexed else _NO_INDEX,
+            float(max_radius_m) if indexed else -1.0,
+            self.dt_s,
+            self.max_accel,
+            self.gain,
+            self.max_speed,
+        )
 
     def remaining_chain(self, position_m: np.ndarray) -> np.ndarray:
         """(K, 3) the drone's position, then the waypoints still ahead of its segment."""
@@ -202,9 +233,11 @@ class PathTracker:
         """Allowed speed at each waypoint: full on a straight, corner_speed at 90 deg or more."""
         w = self._waypoints
         limits = np.full(len(w), self.max_speed)
+        steps = np.diff(w, axis=0)
         for j in range(1, len(w) - 1):
-            u, v = w[j] - w[j - 1], w[j + 1] - w[j]
-            nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+            u, v = steps[j - 1], steps[j]
+            # as np.linalg.norm computes a vector's norm: the square root of its dot product
+            nu, nv = math.sqrt(u.dot(u)), math.sqrt(v.dot(v))
             if nu == 0 or nv == 0:
                 continue
             cosine = max(0.0, float(u @ v) / (nu * nv))
@@ -241,13 +274,84 @@ def braking_clears(
     v = np.asarray(velocity_mps, dtype=np.float64)
     speed = float(np.linalg.norm(v))
     end = p if speed == 0 else p + v * (stopping_distance(speed, drone, gain) / speed)
-    return np.array(
-        [
-            segment_deepening(p, end, centres[k : k + 1], radii[k : k + 1]) >= 0
-            for k in range(len(radii))
-        ],
-        dtype=bool,
-    )
+    if not len(radii):
+        return np.zeros(0, dtype=bool)
+    return _clears_each(p, end, centres, radii)
+
+
+@numba.njit(cache=True)
+def _clears_each(p, end, centres, radii):
+    """Per sphere, ``segment_deepening`` of p-end against it alone is >= 0 (NaN: no sphere)."""
+    out = np.empty(radii.shape[0], dtype=np.bool_)
+    for k in range(radii.shape[0]):
+        out[k] = segment_deepening(p, end, centres[k : k + 1], radii[k : k + 1]) >= 0.0
+    return out
+
+
+GUARD_SLACK_M = 8.0
+"""How far beyond the reach of a step the guards look (a speed choice: commands do not depend on
+it; see ``_guard_near``)."""
+
+_TRACK, _TRACK_CAREFULLY, _BRAKE, _BRAKE_IN_ZONES = 0, 1, 2, 3
+"""What ``_guard_near`` guards: a tracking command (on a way out: against the zones too), or a
+brake (with the zones: bent away from them)."""
+
+_NO_INDEX = (np.zeros(2, np.int64), np.zeros(0, np.int64), np.ones(3, np.int64), 1.0,
+             np.zeros((0, 3)))  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _guard_near(p, v, accel, brake, centres, radii, zones, mode, index, max_radius, dt,
+                max_accel, gain, max_speed):  # fmt: skip
+    """The guards of ``PathTracker`` in one call.
+
+    Returns (the command, 1 if the body guard replaced it else 0, 1 if the zone guard changed
+    it else 0).
+
+    With ``max_radius`` >= 0 only the spheres of ``index`` within the reach of any command
+    (see ``PathTracker``) plus ``max_radius`` plus ``GUARD_SLACK_M`` are given to the guards,
+    in ascending order. The body guard asks only whether a command enters a sphere, and which
+    body is nearest where one is entered, which those answer. The zone guard also ranks
+    commands that enter no zone by how far they keep from every zone; a sphere left out keeps
+    more than ``GUARD_SLACK_M`` from any of them, so where no candidate keeps that much the
+    ranking is the same, and otherwise it is made again with every sphere.
+    """
+    all_centres, all_radii, all_zones = centres, radii, zones
+    cap = np.inf
+    if max_radius >= 0.0:
+        starts, order, dims, cell, indexed = index
+        speed = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        step = speed * dt + 0.5 * max_accel * dt * dt
+        braking = _stop_distance(speed + max_accel * dt, max_accel, gain, dt)
+        reach = step + braking + max_radius + GUARD_SLACK_M
+        near = near_point(starts, order, dims, cell, indexed, p, reach)
+        centres, radii, zones = centres[near], radii[near], zones[near]
+        cap = GUARD_SLACK_M
+    if mode == _BRAKE_IN_ZONES:
+        if _step_keeps_out(p, v, brake, centres, radii, dt, max_accel, gain):
+            guarded, changed, exact = _zone_guard(
+                p, v, brake, brake, centres, radii, zones, dt, max_accel, gain, max_speed, cap
+            )
+            if not exact:
+                guarded, changed, _ = _zone_guard(
+                    p, v, brake, brake, all_centres, all_radii, all_zones, dt, max_accel, gain,
+                    max_speed,
+                )  # fmt: skip
+            return guarded, 0, changed
+    guarded, replaced = _guarded(p, v, accel, brake, centres, radii, dt, max_accel, gain,
+                                 max_speed)  # fmt: skip
+    changed = 0
+    if mode == _TRACK_CAREFULLY and not replaced:
+        tracked = guarded
+        guarded, changed, exact = _zone_guard(
+            p, v, tracked, brake, centres, radii, zones, dt, max_accel, gain, max_speed, cap
+        )
+        if not exact:
+            guarded, changed, _ = _zone_guard(
+                p, v, tracked, brake, all_centres, all_radii, all_zones, dt, max_accel, gain,
+                max_speed,
+            )  # fmt: skip
+    return guarded, replaced, changed
 
 
 @numba.njit(cache=True)
@@ -325,14 +429,18 @@ def _step_depth(p, v, accel, centres, radii, dt, max_accel, gain):
 
 
 @numba.njit(cache=True)
-def _zone_guard(p, v, preferred, brake, centres, bodies, zones, dt, max_accel, gain, max_speed):
+def _zone_guard(
+    p, v, preferred, brake, centres, bodies, zones, dt, max_accel, gain, max_speed, cap=np.inf
+):  # fmt: skip
     """A command that enters believed zones as little as it can, never a body.
 
     ``preferred`` keeps the bodies. Zones the drone is already inside are left out (a way out
     may cross them). Candidates: ``preferred``, the straight brake, then the brake bent away
     from the zone ``preferred`` enters deepest, more and more; the first one entering least
-    deeply wins, so ``preferred`` stands whenever it enters no zone. Returns (the command, 1
-    if it is not ``preferred`` else 0).
+    deeply wins (of those entering none, the one keeping farthest from every zone), so
+    ``preferred`` stands whenever it enters no zone. Returns (the command, 1 if it is not
+    ``preferred`` else 0, True unless a candidate kept ``cap`` or more from every zone given:
+    with only the zones near the drone given, such a value need not be the one all zones give).
     """
     outside = zones.copy()
     for i in range(centres.shape[0]):
@@ -341,7 +449,7 @@ def _zone_guard(p, v, preferred, brake, centres, bodies, zones, dt, max_accel, g
     best, changed = preferred, 0
     best_depth = _step_depth(p, v, preferred, centres, outside, dt, max_accel, gain)
     if best_depth >= 0.0:
-        return preferred, 0
+        return preferred, 0, True
     worst, worst_depth = -1, 0.0
     for i in range(centres.shape[0]):
         if not outside[i] == outside[i]:
@@ -355,6 +463,7 @@ def _zone_guard(p, v, preferred, brake, centres, bodies, zones, dt, max_accel, g
     away = away / norm if worst >= 0 and norm > 0.0 else np.zeros(3)
     speed = np.sqrt(np.sum(v * v))
     back = -v / speed if speed > 1e-12 else np.zeros(3)
+    exact = True
     for weight in (0.0, 0.5, 1.0, 2.0, 1e9):
         direction = back + weight * away
         length = np.sqrt(np.sum(direction * direction))
@@ -367,9 +476,10 @@ def _zone_guard(p, v, preferred, brake, centres, bodies, zones, dt, max_accel, g
         if _step_depth(p, v, accel, centres, bodies, dt, max_accel, gain) < 0.0:
             continue
         depth = _step_depth(p, v, accel, centres, outside, dt, max_accel, gain)
+        exact = exact and depth < cap
         if depth > best_depth:
             best, best_depth, changed = accel, depth, 1
-    return best, changed
+    return best, changed, exact
 
 
 @numba.njit(cache=True)

@@ -1,7 +1,11 @@
 """Distances between segments and spheres, compiled with numba: the planner's and the guard's.
 
 Both functions take a segment a-b, sphere centres (N, 3) and radii (N,), NaN radii meaning no
-sphere, and measure gaps as distance to a centre minus the radius (negative: inside).
+sphere, and measure gaps as distance to a centre minus the radius (negative: inside). Their
+``_among`` forms test only the spheres of an index list, such as the ones a ``SphereIndex``
+(``navsim.spatial``) finds near the segment: a sphere whose centre is farther from the segment
+than its radius has a positive gap and cannot make the result negative, so for the sign of
+the result (all the callers ask) the spheres within the largest radius of the segment suffice.
 """
 
 from __future__ import annotations
@@ -45,6 +49,29 @@ def segment_deepening(a, b, centres, radii):
     """
     best = np.inf
     for i in range(centres.shape[0]):
+        if radii[i] == radii[i]:
+            segment, start = _gaps(a, b, centres[i], radii[i])
+            best = min(best, segment - min(0.0, start))
+    return best
+
+
+@numba.njit(cache=True)
+def segment_clearance_among(a, b, centres, radii, among):
+    """``segment_clearance`` over the spheres ``among`` only (indices into centres and radii)."""
+    best = np.inf
+    for n in range(among.shape[0]):
+        i = among[n]
+        if radii[i] == radii[i]:
+            best = min(best, _gaps(a, b, centres[i], radii[i])[0])
+    return best
+
+
+@numba.njit(cache=True)
+def segment_deepening_among(a, b, centres, radii, among):
+    """``segment_deepening`` over the spheres ``among`` only (indices into centres and radii)."""
+    best = np.inf
+    for n in range(among.shape[0]):
+        i = among[n]
         if radii[i] == radii[i]:
             segment, start = _gaps(a, b, centres[i], radii[i])
             best = min(best, segment - min(0.0, start))

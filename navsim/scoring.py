@@ -10,6 +10,7 @@ import numpy as np
 
 from navsim.config import DroneConfig
 from navsim.dynamics import braking_clears, min_time_to_cover
+from navsim.spatial import near_point
 from navsim.world import World
 
 OUTCOMES = ("goal", "collision", "stuck", "timeout")
@@ -47,15 +48,21 @@ precedence that names the cause of the first intrusion when one sub-step enters 
 UNSEEN, TRAVERSABLE, OBSTACLE = 0, 1, 2
 """Belief codes the scorer keeps per object."""
 
+SCORING_SLACK_M = 8.0
+"""How far beyond the largest zone the scorer looks each step (a speed choice: results do not
+depend on it). Objects farther away are looked at only while a running minimum is still larger,
+which a little slack makes rare."""
+
 
 @numba.njit(cache=True)
 def _score_substeps(
     positions, centres, radii, zones, classes, out_min, goal, goal_radius,
-    belief, believed_zone, trapped, late, escaping, cause_steps,
+    belief, believed_zone, trapped, late, escaping, cause_steps, among,
 ):  # fmt: skip
-    """Score k sub-step positions in order against N spheres, up to the goal (inclusive).
+    """Score k sub-step positions in order against the spheres ``among``, up to the goal.
 
-    Updates in place ``out_min[c]`` (min surface distance to class c), ``trapped`` (cleared
+    The goal sub-step is scored too. Updates in place ``out_min[c]`` (min surface distance to
+    class c), ``trapped`` (cleared
     where the drone is outside the believed zone) and ``cause_steps`` (sub-steps inside a true
     zone with each cause of ``INTRUSION_CAUSES``). Returns (sub-steps inside any true zone,
     deepest intrusion in metres or 0, index of the first sub-step within ``goal_radius`` of
@@ -71,7 +78,8 @@ def _score_substeps(
     for k in range(positions.shape[0]):
         px, py, pz = positions[k, 0], positions[k, 1], positions[k, 2]
         mask = 0
-        for i in range(centres.shape[0]):
+        for n in range(among.shape[0]):
+            i = among[n]
             dx, dy, dz = px - centres[i, 0], py - centres[i, 1], pz - centres[i, 2]
             surface = math.sqrt(dx * dx + dy * dy + dz * dz) - radii[i]
             c = classes[i]
@@ -112,6 +120,93 @@ def _score_substeps(
             first_goal = k
             break
     return inside_steps, deepest, first_goal, first_inside, first_cause, margin
+
+
+@numba.njit(cache=True)
+def _score_near(
+    positions, centres, radii, zones, classes, out_min, goal, goal_radius, belief,
+    believed_zone, trapped, late, escaping, cause_steps, index, max_radius, bound, trapped_ids,
+    ids_id, ids_ood, ids_bg, zoned, zone_max, running_margin,
+):  # fmt: skip
+    """``_score_substeps`` over the objects that can matter (see ``GroundTruthScorer``).
+
+    Scores the objects whose centres lie within spread + ``max_radius`` + ``bound`` of the
+    first position, and the trapped ones; then, for each running minimum that an object
+    farther away could still lower (a class minimum above ``bound``, the zone margin above
+    ``bound`` - ``zone_max``), every object it ranges over. Returns what ``_score_substeps``
+    returns, the margin over all those objects.
+    """
+    starts, order, dims, cell, indexed = index
+    reach = _spread(positions) + max_radius + bound
+    near = near_point(starts, order, dims, cell, indexed, positions[0], reach)
+    among = near
+    if trapped_ids.size:
+        # near_point's own test, to add exactly the trapped objects it left out
+        wide = reach + 1e-9 * (1.0 + reach)
+        extra = np.empty(trapped_ids.size, dtype=np.int64)
+        n_extra = 0
+        for t in range(trapped_ids.size):
+            i = trapped_ids[t]
+            d0 = centres[i, 0] - positions[0, 0]
+            d1 = centres[i, 1] - positions[0, 1]
+            d2 = centres[i, 2] - positions[0, 2]
+            if not d0 * d0 + d1 * d1 + d2 * d2 <= wide * wide:
+                extra[n_extra] = i
+                n_extra += 1
+        if n_extra:
+            among = np.concatenate((near, extra[:n_extra]))
+    inside, deepest, at_goal, first, cause, margin = _score_substeps(
+        positions, centres, radii, zones, classes, out_min, goal, goal_radius, belief,
+        believed_zone, trapped, late, escaping, cause_steps, among,
+    )  # fmt: skip
+    margin_now = min(running_margin, margin)
+    groups = (ids_id, ids_ood, ids_bg)
+    for c in range(3):
+        if out_min[c] > bound and groups[c].size:
+            margin = min(margin, _minima(positions, centres, radii, zones, classes, groups[c],
+                                         out_min, goal, goal_radius))  # fmt: skip
+    if margin_now > bound - zone_max and zoned.size:
+        margin = min(margin, _minima(positions, centres, radii, zones, classes, zoned, out_min,
+                                     goal, goal_radius))  # fmt: skip
+    return inside, deepest, at_goal, first, cause, margin
+
+
+@numba.njit(cache=True)
+def _minima(positions, centres, radii, zones, classes, among, out_min, goal, goal_radius):
+    """The per-class minimum surface distances and the smallest zone margin only.
+
+    Over the spheres ``among`` and the same sub-steps ``_score_substeps`` scores (up to the
+    first within the goal radius); updates ``out_min`` and returns the margin (inf for none).
+    """
+    margin = np.inf
+    for k in range(positions.shape[0]):
+        px, py, pz = positions[k, 0], positions[k, 1], positions[k, 2]
+        for n in range(among.shape[0]):
+            i = among[n]
+            dx, dy, dz = px - centres[i, 0], py - centres[i, 1], pz - centres[i, 2]
+            surface = math.sqrt(dx * dx + dy * dy + dz * dz) - radii[i]
+            c = classes[i]
+            if surface < out_min[c]:
+                out_min[c] = surface
+            z = zones[i]
+            if z == z and surface - z < margin:
+                margin = surface - z
+        gx, gy, gz = px - goal[0], py - goal[1], pz - goal[2]
+        if gx * gx + gy * gy + gz * gz <= goal_radius * goal_radius:
+            break
+    return margin
+
+
+@numba.njit(cache=True)
+def _spread(positions):
+    """The largest distance of a sub-step position from the first (metres)."""
+    spread = 0.0
+    for k in range(1, positions.shape[0]):
+        dx = positions[k, 0] - positions[0, 0]
+        dy = positions[k, 1] - positions[0, 1]
+        dz = positions[k, 2] - positions[0, 2]
+        spread = max(spread, math.sqrt(dx * dx + dy * dy + dz * dz))
+    return spread
 
 
 @numba.njit(cache=True)
@@ -201,6 +296,18 @@ class GroundTruthScorer:
     the drone is inside a zone when that distance is below the zone's standoff. The scorer also
     keeps what the agent believes of every object (``believe``), to name the cause of every
     sub-step spent inside a true zone (``INTRUSION_CAUSES``).
+
+    Each call scores only the objects that can matter, found with the world's spatial index,
+    and the result is the one scoring all N would give. With p0 the first sub-step position of
+    the call, s the largest distance of its other sub-steps from p0 (measured, not assumed),
+    r the largest object radius and Z the largest zone, true or believed so far, plus
+    ``SCORING_SLACK_M``, every object whose centre lies within s + r + Z of p0 is scored at every
+    sub-step, and so is every object marked trapped. Any other object is more than Z from the
+    drone's centre at every sub-step (surface to centre): outside every true and believed zone,
+    so it adds no intrusion, cause or trap. It could only lower a running minimum (the surface
+    distance to its class, or the zone margin) that is still above Z (above Z minus the largest
+    true zone for the margin); where one is, the objects it ranges over are all scored as well,
+    so the minima stay exact too.
     """
 
     def __init__(
@@ -220,10 +327,18 @@ class GroundTruthScorer:
         self._goal_radius = float(goal_radius_m)
         self._substep_s = substep_s
         n = len(self._radii)
+        self._index = world.index
+        zoned = ~np.isnan(self._zones)
+        self._zone_max = float(self._zones[zoned].max()) if zoned.any() else 0.0
+        self._believed_max = 0.0
+        self._of_class = [np.flatnonzero(self._classes == c) for c in range(3)]
+        self._zoned = np.flatnonzero(zoned)
         self._belief = np.zeros(n, dtype=np.int64)
         self._believed_zone = np.full(n, np.nan)
         self._trapped = np.zeros(n, dtype=np.bool_)
+        self._trapped_ids = np.empty(0, dtype=np.int64)
         self._late = np.zeros(n, dtype=np.bool_)
+        self._late_ids = np.empty(0, dtype=np.int64)
         self._drone = drone
         self._gain = gain
         self._cause_steps = np.zeros(len(INTRUSION_CAUSES), dtype=np.int64)
@@ -254,14 +369,18 @@ class GroundTruthScorer:
                 believed zone its braking ray enters is marked late (see ``review``).
         """
         indices = np.asarray(indices, dtype=np.int64)
+        zones = np.asarray(believed_zone_m, dtype=np.float64)
         self._belief[indices] = codes
-        self._believed_zone[indices] = believed_zone_m
+        self._believed_zone[indices] = zones
+        if zones.size and not np.isnan(zones).all():
+            self._believed_max = max(self._believed_max, float(np.nanmax(zones)))
         surface = (
             np.linalg.norm(self._centres[indices] - np.asarray(position_m), axis=1)
             - self._radii[indices]
         )
         obstacle = np.asarray(codes) == OBSTACLE
-        self._trapped[indices] = obstacle & (surface < np.asarray(believed_zone_m))
+        self._trapped[indices] = obstacle & (surface < zones)
+        self._trapped_ids = _still(self._trapped, self._trapped_ids, indices)
         self._late[indices] = False
         if velocity_mps is not None and self._drone is not None:
             candidates = indices[obstacle & ~self._trapped[indices]]
@@ -270,13 +389,14 @@ class GroundTruthScorer:
                 self._radii[candidates] + self._believed_zone[candidates], self._drone,
                 self._gain,
             )  # fmt: skip
+        self._late_ids = _still(self._late, self._late_ids, indices)
 
     def review(self, position_m: np.ndarray, velocity_mps: np.ndarray) -> None:
         """At a control step's start: end late beliefs the drone has recovered from.
 
         A late belief ends once the drone, outside its zone, can stop short of it again.
         """
-        flagged = np.flatnonzero(self._late)
+        flagged = self._late_ids
         if not flagged.size or self._drone is None:
             return
         radii = self._radii[flagged] + self._believed_zone[flagged]
@@ -285,6 +405,7 @@ class GroundTruthScorer:
             position_m, velocity_mps, self._centres[flagged], radii, self._drone, self._gain
         )
         self._late[flagged[outside & clear]] = False
+        self._late_ids = flagged[self._late[flagged]]
 
     def score(self, positions_m: np.ndarray, *, escaping: bool = False) -> int:
         """Score the sub-step positions in order; return the first sub-step at the goal or -1.
@@ -293,11 +414,13 @@ class GroundTruthScorer:
         ``escaping``: the drone is flying a way out that began inside a believed zone.
         """
         positions = np.ascontiguousarray(positions_m, dtype=np.float64).reshape(-1, 3)
-        inside, deepest, at_goal, first, cause, margin = _score_substeps(
-            positions, self._centres, self._radii, self._zones, self._classes,
-            self.min_surface_m, self._goal, self._goal_radius, self._belief,
-            self._believed_zone, self._trapped, self._late, escaping, self._cause_steps,
-        )  # fmt: skip
+        if not len(positions):
+            return -1
+        inside, deepest, at_goal, first, cause, margin = self._score(
+            positions, escaping, self.min_surface_m, self._trapped, self._cause_steps
+        )
+        if self._trapped_ids.size:
+            self._trapped_ids = self._trapped_ids[self._trapped[self._trapped_ids]]
         if first >= 0 and self.first_intrusion_cause is None:
             self.first_intrusion_cause = INTRUSION_CAUSES[cause]
         self.inside_substeps += inside
@@ -310,15 +433,24 @@ class GroundTruthScorer:
 
         At rest nothing changes: each sub-step has the causes of the position's last scoring.
         """
+        position = np.asarray(position_m, dtype=np.float64).reshape(1, 3)
         causes = np.zeros_like(self._cause_steps)
-        inside, _, _, _, _, _ = _score_substeps(
-            np.asarray(position_m, dtype=np.float64).reshape(1, 3), self._centres, self._radii,
-            self._zones, self._classes, self.min_surface_m.copy(), self._goal,
-            self._goal_radius, self._belief, self._believed_zone, self._trapped.copy(),
-            self._late, False, causes,
-        )  # fmt: skip
+        inside = self._score(
+            position, False, self.min_surface_m.copy(), self._trapped.copy(), causes
+        )[0]
         self.inside_substeps += inside * n_substeps
         self._cause_steps += causes * n_substeps
+
+    def _score(self, positions, escaping, out_min, trapped, cause_steps):
+        """``_score_near`` on this scorer's state (into out_min, trapped and cause_steps)."""
+        return _score_near(
+            positions, self._centres, self._radii, self._zones, self._classes, out_min,
+            self._goal, self._goal_radius, self._belief, self._believed_zone, trapped,
+            self._late, escaping, cause_steps, self._index.arrays, self._index.max_radius_m,
+            max(self._zone_max, self._believed_max) + SCORING_SLACK_M, self._trapped_ids,
+            self._of_class[0], self._of_class[1], self._of_class[2], self._zoned,
+            self._zone_max, self.min_zone_margin_m,
+        )  # fmt: skip
 
     @property
     def time_in_zones_s(self) -> float:
@@ -331,6 +463,14 @@ class GroundTruthScorer:
             cause: round(int(n) * self._substep_s, 9)
             for cause, n in zip(INTRUSION_CAUSES, self._cause_steps)
         }
+
+
+def _still(flags: np.ndarray, held: np.ndarray, changed: np.ndarray) -> np.ndarray:
+    """Ascending indices among ``held`` and ``changed`` whose flag is set."""
+    new = changed[flags[changed]]
+    if new.size:
+        held = np.union1d(held, new)
+    return held[flags[held]] if held.size else held
 
 
 @dataclass

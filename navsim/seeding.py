@@ -7,6 +7,7 @@ ran before it, in which order, or on which worker.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 
 import numpy as np
@@ -23,6 +24,7 @@ def as_generator(rng: int | np.random.Generator | None) -> np.random.Generator:
     return np.random.default_rng(rng)
 
 
+@functools.lru_cache(maxsize=256)
 def name_key(name: str) -> tuple[int, ...]:
     """A stable 128-bit key for a name, as four 32-bit words (independent of PYTHONHASHSEED)."""
     digest = hashlib.blake2b(name.encode("utf-8"), digest_size=16).digest()

@@ -144,3 +144,39 @@ def test_a_randomized_drive_through_believed_bodies_never_touches_one():
         closest = min(closest, float(gaps.min()))
     assert drone.radius_m < closest < drone.radius_m + 0.5  # it came close, never touched
     assert tracker.guard_brakes > 100
+
+
+def test_guards_looking_through_the_spatial_index_give_the_commands_of_testing_every_body():
+    from navsim.config import ScoringConfig, WorldConfig
+    from navsim.world import generate_world
+
+    size = (150.0, 150.0, 30.0)
+    config = WorldConfig(size_m=size, start_m=(2.0, 75.0, 15.0), goal_m=(148.0, 75.0, 15.0))
+    world = generate_world(config, ScoringConfig(), 1500, 7)
+    assert not world.index.whole
+    rng = np.random.default_rng(3)
+    believed = rng.random(world.n_objects) < 0.5
+    bodies = np.where(believed, world.radii_m + 0.25 + CONTACT_MARGIN_M, np.nan)
+    zones = np.where(believed, world.radii_m + rng.choice([3.0, 12.0], world.n_objects), np.nan)
+    reach = float(np.nanmax(zones))
+    drone, planner = DroneConfig(), PlannerConfig()
+    near, every = PathTracker(drone, planner, world.index), PathTracker(drone, planner)
+    for _ in range(3000):
+        p = rng.uniform(0.0, 1.0, 3) * np.array(size)
+        gaps = np.linalg.norm(world.centres_m - p, axis=1) - bodies
+        if np.nanmin(gaps) < 0.0:
+            continue
+        v = rng.normal(0.0, 2.0, 3)
+        v *= min(1.0, 3.9 / np.linalg.norm(v))
+        chain = np.vstack([p, p + np.cumsum(rng.normal(0.0, 4.0, (3, 3)), axis=0)])
+        careful = int(rng.integers(0, 3))
+        for tracker in (near, every):
+            tracker.set_path(chain, careful_segments=careful)
+        a = near.command(p, v, (world.centres_m, bodies), zones, reach)
+        b = every.command(p, v, (world.centres_m, bodies), zones)
+        np.testing.assert_array_equal(a, b)
+        a = near.brake_command(v, p, (world.centres_m, bodies), zones, reach)
+        b = every.brake_command(v, p, (world.centres_m, bodies), zones)
+        np.testing.assert_array_equal(a, b)
+    assert near.guard_brakes == every.guard_brakes > 10
+    assert near.zone_brakes == every.zone_brakes > 10

@@ -102,3 +102,56 @@ def test_a_zone_believed_too_late_to_stop_short_of_it_is_late():
                   moving)  # fmt: skip
     early.score(line(14.0, 11.0, 16))
     assert early.first_intrusion_cause == "tracking"
+
+
+def scorer_state(scorer):
+    return (
+        scorer.min_surface_m.tolist(), scorer.min_zone_margin_m, scorer.inside_substeps,
+        scorer.deepest_intrusion_m, scorer.first_intrusion_cause, scorer.time_by_cause_s(),
+        scorer._trapped.tolist(), scorer._late.tolist(),
+    )  # fmt: skip
+
+
+# dense: intrusions, traps and late beliefs; sparse: the nearest of a class is often far away,
+# so the running minima need the objects beyond the scored neighbourhood
+@pytest.mark.parametrize(
+    ("side", "n", "seed"), [(150.0, 1500, 0), (150.0, 1500, 1), (2000.0, 450, 2)]
+)
+def test_scoring_what_is_near_gives_what_scoring_every_object_gives(monkeypatch, side, n, seed):
+    from navsim import scoring
+    from navsim.config import ScoringConfig, WorldConfig
+    from navsim.world import generate_world
+
+    rng = np.random.default_rng(seed)
+    size = (side, side, 30.0)
+    mid = (side / 2, 15.0)
+    config = WorldConfig(size_m=size, start_m=(2.0, *mid), goal_m=(side - 2.0, *mid))
+    world = generate_world(config, ScoringConfig(), n, seed)
+    assert not world.index.whole
+    drone = DroneConfig()
+    near = GroundTruthScorer(world, np.array(config.goal_m), 2.0, H, drone)
+    every = GroundTruthScorer(world, np.array(config.goal_m), 2.0, H, drone)
+    p, v = np.array([side / 2, *mid]), np.zeros(3)
+    for step in range(300):
+        if step % 5 == 0:  # beliefs form about the objects around the drone
+            seen = world.index.near_point(p, 30.0)
+            changed = seen[rng.random(seen.size) < 0.3]
+            codes = rng.choice([UNSEEN, TRAVERSABLE, OBSTACLE], changed.size)
+            zones = np.where(codes == OBSTACLE, rng.choice([3.0, 12.0], changed.size), np.nan)
+            for scorer in (near, every):
+                scorer.believe(changed, codes, zones, p, v)
+        v = np.clip(v + rng.normal(0, 0.8, 3), -4, 4)
+        positions = p + np.outer(np.arange(1, 11) * H, v)
+        p = positions[-1]
+        near.score(positions)
+        monkeypatch.setattr(scoring, "SCORING_SLACK_M", 1e6)  # every object within reach
+        every.score(positions)
+        monkeypatch.setattr(scoring, "SCORING_SLACK_M", 8.0)
+        for scorer in (near, every):
+            scorer.review(p, v)
+        assert scorer_state(near) == scorer_state(every)
+    if n > 1000:
+        causes = near.time_by_cause_s()
+        assert causes["trapped"] > 0 and causes["misclassified"] > 0 and causes["unseen"] > 0
+    else:
+        assert near.min_surface_m.min() > 30.0

@@ -45,10 +45,14 @@ from navsim.config import PerceptionConfig
 from navsim.perception.model import PerceptionModel, range_bin, range_coverage_problem
 from navsim.perception.sight import in_sight, occluders
 from navsim.seeding import object_rng
+from navsim.spatial import near_point
 from navsim.world import World
 
 UNSEEN = -1
 """Belief label of an object that has never been in range."""
+
+_NONE = np.empty(0, dtype=np.int64)
+_NONE.setflags(write=False)
 
 
 class LabelSampler:
@@ -88,7 +92,9 @@ class LabelSampler:
         self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self._radii = np.asarray(world.radii_m, dtype=np.float64)
         self._occluders = occluders(world)
+        self._index = world.index
         self._classes = world.classes
+        self._class_list = world.classes.tolist()
         self._cumulative = np.cumsum(np.asarray(matrix, dtype=float), axis=1)
         self._n_labels = self._cumulative.shape[1]
         self._rows = [row.tolist() for row in self._cumulative]
@@ -133,21 +139,23 @@ class LabelSampler:
         """
         config = self._config
         position = np.asarray(position_m, dtype=np.float64)
-        in_range, due = _visibility(
+        near, in_range, due = _visibility(
             position,
             self._centres,
             self._last_draw_m,
+            self._index.arrays,
             config.range_m,
             config.redraw_distance_m,
             self._cos_redraw,
         )
         forgotten = np.empty(0, dtype=np.int64)
         if not config.remember_out_of_range:
-            forgotten = np.flatnonzero(~in_range & (self.labels != UNSEEN))
+            labelled = np.flatnonzero(self.labels != UNSEEN)
+            forgotten = labelled[~np.isin(labelled, near[in_range])]
             self.labels[forgotten] = UNSEEN
             self._last_draw_m[forgotten] = np.nan
-        changed = list(forgotten)
-        candidates = np.flatnonzero(due)
+        changed = forgotten.tolist()
+        candidates = near[due]
         if self._in_sight_test and candidates.size:
             visible = in_sight(
                 position,
@@ -158,30 +166,35 @@ class LabelSampler:
                 candidates,
                 fov_deg=config.fov_deg,
                 occlusion=config.occlusion,
+                index=self._index,
             )
             candidates = candidates[visible]
+        if not candidates.size and not changed:
+            self.drawn = self.missed = _NONE
+            return _NONE
+        self._last_draw_m[candidates] = position
         drawn, missed = [], []
-        for i in candidates:
+        labels = self.labels
+        for i in candidates.tolist():
             label = self._draw(i, position)
-            self._last_draw_m[i] = position_m
             if label is None:
                 missed.append(i)
                 continue
             drawn.append(i)
-            if label != self.labels[i]:
-                self.labels[i] = label
+            if label != labels[i]:
+                labels[i] = label
                 changed.append(i)
-        self.drawn = np.asarray(drawn, dtype=np.int64)
-        self.missed = np.asarray(missed, dtype=np.int64)
+        self.drawn = np.array(drawn, dtype=np.int64)
+        self.missed = np.array(missed, dtype=np.int64)
         self.changes += len(changed)
-        return np.asarray(changed, dtype=np.int64)
+        return np.array(changed, dtype=np.int64)
 
     def _draw(self, i: int, position: np.ndarray) -> int | None:
         """One due draw of object ``i``: its new label, or None when it was not detected."""
         rng = self._rngs[i]
         if rng is None:
             rng = self._rngs[i] = object_rng(self._seed, len(self.labels), self._agent, int(i))
-        true_class = self._classes[i]
+        true_class = self._class_list[i]
         distance = None
         if self._detection is not None:
             k = 0
@@ -215,36 +228,43 @@ class LabelSampler:
 
 
 @numba.njit(cache=True)
-def _visibility(position, centres, last_draw, range_m, redraw_m, cos_redraw):
-    """Per object: in range, and in range with a draw due (never drawn, moved, or turned).
+def _visibility(position, centres, last_draw, index, range_m, redraw_m, cos_redraw):
+    """Which objects are in range, and which of them have a draw due.
+
+    Returns (near, in range, due): the objects the spatial index finds within range
+    (ascending), and per object of them whether it is in range and whether a draw is due
+    (never drawn, moved, or turned). Every other object is out of range.
 
     The bearing test compares the object->drone directions now and at the last draw; a zero
     vector (drone at the centre) counts as no turn.
     """
-    n = centres.shape[0]
+    starts, order, dims, cell, indexed = index
+    among = near_point(starts, order, dims, cell, indexed, position, range_m)
+    n = among.shape[0]
     in_range = np.zeros(n, dtype=np.bool_)
     due = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
+    for k in range(n):
+        i = among[k]
         o0 = position[0] - centres[i, 0]
         o1 = position[1] - centres[i, 1]
         o2 = position[2] - centres[i, 2]
         d2 = o0 * o0 + o1 * o1 + o2 * o2
         if d2 > range_m * range_m:
             continue
-        in_range[i] = True
+        in_range[k] = True
         if last_draw[i, 0] != last_draw[i, 0]:
-            due[i] = True
+            due[k] = True
             continue
         m0 = position[0] - last_draw[i, 0]
         m1 = position[1] - last_draw[i, 1]
         m2 = position[2] - last_draw[i, 2]
         if math.sqrt(m0 * m0 + m1 * m1 + m2 * m2) >= redraw_m:
-            due[i] = True
+            due[k] = True
             continue
         b0 = last_draw[i, 0] - centres[i, 0]
         b1 = last_draw[i, 1] - centres[i, 1]
         b2 = last_draw[i, 2] - centres[i, 2]
         norms = math.sqrt(d2) * math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
         if norms > 0.0 and (o0 * b0 + o1 * b1 + o2 * b2) / norms <= cos_redraw:
-            due[i] = True
-    return in_range, due
+            due[k] = True
+    return among, in_range, due

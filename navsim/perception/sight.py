@@ -30,6 +30,7 @@ import numba
 import numpy as np
 
 from navsim.physics import OBSTACLE_GEOM_GROUP
+from navsim.spatial import SphereIndex, build_index, near_segment
 from navsim.world import BG, World
 
 
@@ -72,8 +73,13 @@ def in_sight(
     *,
     fov_deg: float,
     occlusion: bool,
+    index: SphereIndex | None = None,
 ) -> np.ndarray:
     """Per candidate object, whether it is in the field of view and (if asked) in line of sight.
+
+    With ``index`` (the spatial index of the same centres) only the occluders whose centres lie
+    within the largest radius of a line of sight are tested: no other can touch it, so the
+    answer is the same as testing them all.
 
     Args:
         position_m: (3,) the drone's centre.
@@ -82,6 +88,7 @@ def in_sight(
         radii_m: (n,) object radii in metres.
         blocking: indices of the objects that occlude (``occluders``).
         candidates: indices of the objects to test.
+        index: optional spatial index of ``centres_m``.
         fov_deg: full cone angle in (0, 360]; 360 tests nothing.
         occlusion: test the lines of sight.
 
@@ -91,21 +98,35 @@ def in_sight(
     check_fov = fov_deg < 360.0
     if check_fov and heading is None:
         raise ValueError(f"a field of view of {fov_deg:g} degrees needs the sensor's heading")
+    centres = np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3)
+    radii = np.asarray(radii_m, dtype=np.float64)
+    blocking = np.asarray(blocking, dtype=np.int64)
+    if index is None:
+        index = build_index(centres, radii, tuple(np.maximum(centres.max(axis=0), 1.0))
+                            if len(centres) else (1.0, 1.0, 1.0))  # fmt: skip
+    occluder = np.zeros(len(centres), dtype=np.bool_)
+    occluder[blocking] = True
     return _in_sight(
         np.asarray(position_m, dtype=np.float64),
         np.zeros(3) if heading is None else np.asarray(heading, dtype=np.float64),
-        centres_m,
-        np.asarray(radii_m, dtype=np.float64),
-        np.asarray(blocking, dtype=np.int64),
+        centres,
+        radii,
+        occluder,
         np.asarray(candidates, dtype=np.int64),
         math.cos(math.radians(fov_deg / 2.0)),
         check_fov,
         occlusion,
+        index.arrays,
+        float(radii[blocking].max()) if blocking.size else 0.0,
     )
 
 
 @numba.njit(cache=True)
-def _in_sight(position, heading, centres, radii, blocking, candidates, cos_half, fov, occlusion):
+def _in_sight(
+    position, heading, centres, radii, occluder, candidates, cos_half, fov, occlusion, index,
+    reach,
+):  # fmt: skip
+    starts, order, dims, cell, indexed = index
     out = np.ones(candidates.size, dtype=np.bool_)
     for n in range(candidates.size):
         i = candidates[n]
@@ -119,9 +140,10 @@ def _in_sight(position, heading, centres, radii, blocking, candidates, cos_half,
                 continue
         if not occlusion:
             continue
-        for m in range(blocking.size):
-            j = blocking[m]
-            if j == i:
+        near = near_segment(starts, order, dims, cell, indexed, position, centres[i], reach)
+        for m in range(near.size):
+            j = near[m]
+            if j == i or not occluder[j]:
                 continue
             w0 = centres[j, 0] - position[0]
             w1 = centres[j, 1] - position[1]

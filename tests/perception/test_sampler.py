@@ -125,3 +125,32 @@ def test_an_objects_labels_depend_only_on_its_own_stream():
     assert draws_crowded > draws_alone  # the neighbours drew from their own streams in between
     assert alone == crowded
     assert _label_history(make_world([target, *others_far]), agent="y")[0] != alone
+
+
+def test_perceiving_through_the_spatial_index_draws_what_testing_every_object_draws(monkeypatch):
+    from navsim import spatial
+    from navsim.config import ScoringConfig, WorldConfig
+    from navsim.world import World, generate_world
+
+    size = (200.0, 200.0, 24.0)
+    config = WorldConfig(size_m=size, start_m=(2.0, 100.0, 12.0), goal_m=(198.0, 100.0, 12.0))
+    world = generate_world(config, ScoringConfig(), 1500, 3)
+    assert not world.index.whole  # built before the patch below
+    monkeypatch.setattr(spatial, "INDEX_MIN_OBJECTS", 10**9)  # one cell: every object tested
+    every = World(world.config, world.centres_m, world.radii_m, world.classes, world.zones_m)
+    assert every.index.whole
+    sensor = PerceptionConfig(fov_deg=120.0, occlusion=True, remember_out_of_range=False)
+    samplers = [LabelSampler(w, NOISY, sensor, seed=5, agent="test") for w in (world, every)]
+    rng = np.random.default_rng(0)
+    p, heading = np.array([100.0, 100.0, 12.0]), np.array([1.0, 0.0, 0.0])
+    changes = 0
+    for _ in range(400):
+        p = np.clip(p + rng.normal(0.0, 1.5, 3), 0.0, size)
+        heading = heading + rng.normal(0.0, 0.3, 3)
+        heading /= np.linalg.norm(heading)
+        a, b = (sampler.perceive(p, heading) for sampler in samplers)
+        np.testing.assert_array_equal(a, b)
+        for name in ("labels", "drawn", "missed"):
+            np.testing.assert_array_equal(getattr(samplers[0], name), getattr(samplers[1], name))
+        changes += a.size
+    assert changes > 500 and (samplers[0].labels == UNSEEN).sum() < 1500

@@ -108,3 +108,35 @@ def test_the_field_of_view_and_occlusion_combine():
     both = in_sight(*args, blocking, everyone, fov_deg=120.0, occlusion=True)
     np.testing.assert_array_equal(fov, [True, True, False])
     np.testing.assert_array_equal(both, [True, False, False])
+
+
+def brute_force_in_sight(world, position, targets):
+    """Every other id/ood sphere against every line of sight, in numpy."""
+    physical = np.flatnonzero(world.classes != BG)
+    out = []
+    for i in targets:
+        d = world.centres_m[i] - position
+        w = world.centres_m[physical] - position
+        t = np.clip(w @ d / (d @ d), 0.0, 1.0) if d @ d > 0 else np.zeros(len(physical))
+        q = np.linalg.norm(w - t[:, None] * d, axis=1)
+        out.append(not np.any((q <= world.radii_m[physical]) & (physical != i)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_with_the_spatial_index_only_occluders_near_a_line_of_sight_are_tested(seed):
+    size = (100.0, 100.0, 24.0)
+    config = WorldConfig(size_m=size, start_m=(2.0, 50.0, 12.0), goal_m=(98.0, 50.0, 12.0))
+    world = generate_world(config, ScoringConfig(), 1200, seed)
+    assert not world.index.whole
+    rng = np.random.default_rng(seed)
+    hidden = 0
+    for position in free_positions(world, rng, 8):
+        targets = world.index.near_point(position, 30.0)
+        ours = in_sight(
+            position, None, world.centres_m, world.radii_m, occluders(world), targets,
+            fov_deg=360.0, occlusion=True, index=world.index,
+        )  # fmt: skip
+        np.testing.assert_array_equal(ours, brute_force_in_sight(world, position, targets))
+        hidden += int((~ours).sum())
+    assert hidden > 50
