@@ -7,10 +7,22 @@ displacement by a h t / 2, RK4 (``drone.integrator = "rk4"``) reproduces p + v t
 exactly at three times the cost. MuJoCo adds the contacts. Object geoms are static children of
 the world body; background geoms have no collision bits, so only id/ood objects can be hit,
 and sit in their own geom group, so that line-of-sight rays can leave them out.
+
+MuJoCo's sleeping is enabled: the static object geoms are then placed once, when the model is
+made, instead of at every step (the drone's own tree never sleeps, so its motion is unchanged).
+
+A world of many objects is flown in a window (``Physics(..., window_m=W)``, which
+``physics_window`` chooses): the model holds the id/ood objects whose surface lies within W of
+the window's centre, and is rebuilt around the drone before a control step could carry the drone
+farther than W - drone radius from that centre. A drone within W - r of the centre can only touch
+an object whose surface is within W of it, so every contact MuJoCo reports is one the whole world
+would give, at the same sub-step: the drone's motion does not depend on the static geoms, and its
+state (position, velocity, time) carries over to the new model unchanged.
 """
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import mujoco
@@ -18,6 +30,14 @@ import numpy as np
 
 from navsim.config import DroneConfig
 from navsim.world import BG, ID, OOD, World
+
+WINDOW_M = 40.0
+"""Radius of the physics window (a speed choice; contacts do not depend on it): the model is
+rebuilt about every 39 m of flight."""
+
+WINDOW_MIN_OBJECTS = 400
+"""Worlds with more id/ood objects than this are flown in a window; smaller ones in one model,
+which costs less than rebuilding (a model costs about 30 us per object to build)."""
 
 DRONE_MASS_KG = 1.0
 """The drone's mass. Actuator gain equals the mass, so the control input is an acceleration."""
@@ -36,10 +56,24 @@ CLASS_RGBA = {
 }
 
 
-def build_model(world: World, drone: DroneConfig) -> mujoco.MjModel:
-    """Compile the world and a drone sphere into an MjModel (the drone's qpos is its position)."""
+def physics_window(world: World) -> float | None:
+    """The window radius to fly ``world`` in (``WINDOW_M``), or None for one model of it all."""
+    return WINDOW_M if int(np.count_nonzero(world.physical)) > WINDOW_MIN_OBJECTS else None
+
+
+def build_model(
+    world: World, drone: DroneConfig, objects: np.ndarray | None = None
+) -> mujoco.MjModel:
+    """Compile the world and a drone sphere into an MjModel (the drone's qpos is its position).
+
+    Args:
+        world: the objects.
+        drone: the drone's size, timestep and integrator.
+        objects: the indices of the objects to include, ascending (default: all).
+    """
     spec = mujoco.MjSpec()
     spec.modelname = "navsim"
+    spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     spec.option.gravity = [0.0, 0.0, 0.0]
     spec.option.timestep = drone.physics_timestep_s
     spec.option.integrator = {
@@ -47,6 +81,7 @@ def build_model(world: World, drone: DroneConfig) -> mujoco.MjModel:
         "euler": mujoco.mjtIntegrator.mjINT_EULER,
     }[drone.integrator]
     body = spec.worldbody.add_body(name="drone")
+    body.sleep = mujoco.mjtSleepPolicy.mjSLEEP_NEVER
     for axis, name in zip(np.eye(3), ("x", "y", "z")):
         body.add_joint(name=f"slide_{name}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis)
     body.add_geom(
@@ -63,17 +98,20 @@ def build_model(world: World, drone: DroneConfig) -> mujoco.MjModel:
             name=f"force_{name}", target=f"slide_{name}", trntype=mujoco.mjtTrn.mjTRN_JOINT
         )
         actuator.gainprm[0] = DRONE_MASS_KG
-    for i, (centre, radius, cls) in enumerate(zip(world.centres_m, world.radii_m, world.classes)):
+    indices = np.arange(world.n_objects) if objects is None else np.asarray(objects, dtype=int)
+    centres, radii = world.centres_m[indices].tolist(), world.radii_m[indices].tolist()
+    classes = world.classes[indices].tolist()
+    for i, centre, radius, cls in zip(indices.tolist(), centres, radii, classes):
         bits = 0 if cls == BG else 1
         spec.worldbody.add_geom(
             name=f"object_{i}",
             type=mujoco.mjtGeom.mjGEOM_SPHERE,
-            size=[float(radius), 0.0, 0.0],
-            pos=[float(x) for x in centre],
+            size=[radius, 0.0, 0.0],
+            pos=centre,
             contype=bits,
             conaffinity=bits,
             group=BG_GEOM_GROUP if cls == BG else OBSTACLE_GEOM_GROUP,
-            rgba=list(CLASS_RGBA[int(cls)]),
+            rgba=list(CLASS_RGBA[cls]),
         )
     return spec.compile()
 
@@ -97,26 +135,82 @@ class StepRecord:
     contact_object: int
 
 
-class Physics:
-    """A MuJoCo model of one world with the drone in it; stepped one control step at a time."""
+_WHOLE_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
-    def __init__(self, world: World, drone: DroneConfig) -> None:
-        self.model = build_model(world, drone)
-        self.data = mujoco.MjData(self.model)
+
+def _whole_model(world: World, drone: DroneConfig) -> mujoco.MjModel:
+    """``build_model`` of every object, kept while the world lives (agents share a world)."""
+    models = _WHOLE_MODELS.setdefault(world, {})
+    if drone not in models:
+        models[drone] = build_model(world, drone)
+    return models[drone]
+
+
+class Physics:
+    """A MuJoCo model of one world with the drone in it; stepped one control step at a time.
+
+    Args:
+        world: the objects.
+        drone: the drone.
+        window_m: None for one model of every object; else the radius of the window of id/ood
+            objects the model holds about the drone (see the module docstring).
+    """
+
+    def __init__(self, world: World, drone: DroneConfig, *, window_m: float | None = None) -> None:
+        self._world = world
+        self._drone = drone
+        self._window_m = window_m
+        self._window_centre = np.zeros(3)
         self.substeps = drone.substeps
-        self._drone_geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "drone")
-        self._geom_object = np.full(self.model.ngeom, -1, dtype=np.int64)
-        for i in range(world.n_objects):
-            geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"object_{i}")
-            self._geom_object[geom] = i
         self._positions = np.empty((self.substeps, 3))
         self._velocities = np.empty((self.substeps, 3))
         # Euler's mj_step detects contacts on the state it starts from; RK4's final stage
         # evaluates them on the state it ends in
         self._contact_lag = 1 if drone.integrator == "euler" else 0
+        self.rebuilds = 0
+        if window_m is None:
+            self._load(None)
+        else:
+            if not window_m > drone.radius_m + drone.dt_s * (
+                drone.max_speed_mps + drone.max_accel_mps2 * drone.dt_s
+            ):
+                raise ValueError(f"a physics window of {window_m} m is too small for one step")
+            self._load(np.zeros(3))
+
+    def _load(self, centre: np.ndarray | None) -> None:
+        """Build the model (of every object, or of the window about ``centre``) and its data."""
+        world = self._world
+        objects = None
+        if centre is not None:
+            near = world.index.near_point(centre, self._window_m + world.index.max_radius_m)
+            gap = np.linalg.norm(world.centres_m[near] - centre, axis=1) - world.radii_m[near]
+            objects = near[world.physical[near] & (gap <= self._window_m)]
+            self._window_centre = np.array(centre, dtype=float)
+        self.model = (
+            build_model(world, self._drone, objects)
+            if objects is not None
+            else (_whole_model(world, self._drone))
+        )
+        self.data = mujoco.MjData(self.model)
+        self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
+        self._drone_geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "drone")
+        self._geom_object = np.full(self.model.ngeom, -1, dtype=np.int64)
+        for i in range(world.n_objects) if objects is None else objects.tolist():
+            geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"object_{i}")
+            self._geom_object[geom] = i
+
+    def _recentre(self, position: np.ndarray) -> None:
+        """Rebuild the window about ``position``, carrying the drone's state over."""
+        qpos, qvel, time = self.data.qpos.copy(), self.data.qvel.copy(), self.data.time
+        self._load(position)
+        self.data.qpos[:], self.data.qvel[:], self.data.time = qpos, qvel, time
+        mujoco.mj_forward(self.model, self.data)
+        self.rebuilds += 1
 
     def reset(self, position_m: np.ndarray, velocity_mps: np.ndarray | None = None) -> None:
         """Place the drone at rest (or at ``velocity_mps``) at ``position_m``, time zero."""
+        if self._window_m is not None:
+            self._load(np.asarray(position_m, dtype=float))
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = position_m
         if velocity_mps is not None:
@@ -140,12 +234,16 @@ class Physics:
 
     def step(self, accel_mps2: np.ndarray) -> StepRecord:
         """Hold ``accel_mps2`` over one control step; stop early at the first contact."""
+        if self._window_m is not None:
+            self._keep_in_window(np.asarray(accel_mps2, dtype=float))
         model, data = self.model, self.data
-        data.ctrl[:] = accel_mps2
+        qpos, qvel = self._qpos, self._qvel
+        positions, velocities = self._positions, self._velocities
+        self._ctrl[:] = accel_mps2
         for k in range(self.substeps):
-            mujoco.mj_step(model, data, nstep=1)
-            self._positions[k] = data.qpos
-            self._velocities[k] = data.qvel
+            mujoco.mj_step(model, data)
+            positions[k] = qpos
+            velocities[k] = qvel
             if data.ncon:
                 obj = self._touched_object()
                 if obj >= 0:
@@ -158,8 +256,25 @@ class Physics:
                     )
         return StepRecord(self._positions.copy(), self._velocities.copy(), -1, -1)
 
+    def _keep_in_window(self, accel: np.ndarray) -> None:
+        """Recentre the window unless the whole coming step stays within W - r of its centre.
+
+        Under a constant acceleration a the speed at time t of the step is at most |v| + |a| t,
+        so no sub-step state lies farther than dt (|v| + |a| dt) from the step's start.
+        """
+        p, v = self.data.qpos, self.data.qvel
+        dt = self._drone.dt_s
+        reach = dt * (float(np.linalg.norm(v)) + float(np.linalg.norm(accel)) * dt)
+        offset = float(np.linalg.norm(p - self._window_centre))
+        if offset + reach > self._window_m - self._drone.radius_m:
+            self._recentre(p.copy())
+
     def _touched_object(self) -> int:
+        """The lowest object index among the drone's contacts (-1: none with an object)."""
+        touched = -1
         for g1, g2 in self.data.contact.geom[: self.data.ncon]:
             if self._drone_geom in (g1, g2):
-                return int(self._geom_object[g2 if g1 == self._drone_geom else g1])
-        return -1
+                obj = int(self._geom_object[g2 if g1 == self._drone_geom else g1])
+                if obj >= 0 and (touched < 0 or obj < touched):
+                    touched = obj
+        return touched

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from conftest import make_world
 
-from navsim.config import DroneConfig
-from navsim.physics import Physics
-from navsim.world import BG, ID, OOD
+from navsim.config import DroneConfig, ScoringConfig, WorldConfig
+from navsim.physics import WINDOW_M, Physics, physics_window
+from navsim.world import BG, ID, OOD, generate_world
 
 
 def test_constant_acceleration_gives_half_a_t_squared_exactly_with_rk4():
@@ -79,3 +79,44 @@ def test_constant_acceleration_gives_half_a_t_squared_with_the_default_euler():
 def test_unknown_integrator_is_rejected():
     with pytest.raises(ValueError, match="integrator"):
         DroneConfig(integrator="verlet")
+
+
+def dense_world(n, size, seed):
+    mid = (size[1] / 2, size[2] / 2)
+    config = WorldConfig(size_m=size, start_m=(2.0, *mid), goal_m=(size[0] - 2.0, *mid))
+    return generate_world(config, ScoringConfig(zone_id_m=0.0, zone_ood_m=0.0), n, seed)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+def test_a_window_of_the_world_gives_the_steps_and_contacts_of_the_whole_model(integrator):
+    drone = DroneConfig(integrator=integrator)
+    world = dense_world(900, (60.0, 60.0, 20.0), 4)  # 600 id/ood spheres
+    rng = np.random.default_rng(11)
+    contacts = rebuilds = 0
+    for _ in range(24):
+        start = rng.uniform(5.0, 55.0, 3) * np.array([1.0, 1.0, 1 / 3])
+        whole, window = Physics(world, drone), Physics(world, drone, window_m=3.0)
+        for physics in (whole, window):
+            physics.reset(start)
+        for _ in range(150):
+            accel = rng.uniform(-2.5, 2.5, 3)
+            a, b = whole.step(accel), window.step(accel)
+            np.testing.assert_array_equal(a.positions_m, b.positions_m)
+            np.testing.assert_array_equal(a.velocities_mps, b.velocities_mps)
+            assert (a.contact_substep, a.contact_object) == (b.contact_substep, b.contact_object)
+            if a.contact_object >= 0:
+                contacts += 1
+                break
+        assert window.model.ngeom < whole.model.ngeom
+        rebuilds += window.rebuilds
+    assert contacts >= 5 and rebuilds >= 40  # the comparison had teeth
+
+
+def test_worlds_of_many_objects_are_flown_in_a_window():
+    assert physics_window(dense_world(60, (80.0, 80.0, 24.0), 0)) is None
+    assert physics_window(dense_world(1200, (400.0, 400.0, 24.0), 0)) == WINDOW_M
+
+
+def test_a_window_too_small_for_one_step_is_refused():
+    with pytest.raises(ValueError, match="too small"):
+        Physics(make_world([]), DroneConfig(), window_m=1.0)
