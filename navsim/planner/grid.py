@@ -20,11 +20,17 @@ of a blocked region never enter a marked cell: the hard body constraint.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
+import mmap
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numba
 import numpy as np
+
+from navsim.spatial import SphereIndex, build_index
 
 
 @dataclass(frozen=True)
@@ -34,7 +40,7 @@ class VoxelGrid:
     size_m: tuple[float, float, float]
     cell_m: float
 
-    @property
+    @functools.cached_property
     def shape(self) -> tuple[int, int, int]:
         """Cells per axis (40 x 40 x 12 for the paper's volume at 2 m)."""
         return tuple(max(1, math.ceil(s / self.cell_m - 1e-9)) for s in self.size_m)
@@ -46,36 +52,106 @@ class VoxelGrid:
 
     def cell_of(self, point_m: np.ndarray) -> tuple[int, int, int]:
         """The cell containing a point; points on or beyond the boundary clip to the edge cells."""
-        idx = np.floor(np.asarray(point_m, dtype=float) / self.cell_m).astype(np.int64)
-        idx = np.clip(idx, 0, np.asarray(self.shape) - 1)
-        return int(idx[0]), int(idx[1]), int(idx[2])
+        cell, shape = self.cell_m, self.shape
+        x, y, z = (float(v) for v in point_m)
+        return (
+            min(max(math.floor(x / cell), 0), shape[0] - 1),
+            min(max(math.floor(y / cell), 0), shape[1] - 1),
+            min(max(math.floor(z / cell), 0), shape[2] - 1),
+        )
 
     def centres_of(self, cells: np.ndarray) -> np.ndarray:
         """(K, 3) cell indices -> (K, 3) cell-centre coordinates in metres."""
         return (np.asarray(cells, dtype=float) + 0.5) * self.cell_m
 
 
+def lazy_zeros(shape: tuple[int, ...] | int, dtype: np.dtype | type) -> np.ndarray:
+    """A zero-filled array whose memory is committed only where it is written (4 KB pages).
+
+    An anonymous private mapping: untouched pages cost no memory, and no transparent huge
+    pages are asked for (numpy asks for them on large arrays, which makes one write commit
+    2 MB), so a grid-sized array costs what a search or a belief actually touches. Falls back
+    to ``np.zeros`` where the platform has no such mapping.
+    """
+    count = int(np.prod(shape))
+    nbytes = max(1, count * np.dtype(dtype).itemsize)
+    try:
+        memory = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+    except (AttributeError, OSError, ValueError):
+        return np.zeros(shape, dtype=dtype)
+    if hasattr(mmap, "MADV_NOHUGEPAGE"):
+        memory.madvise(mmap.MADV_NOHUGEPAGE)
+    return np.frombuffer(memory, dtype=dtype, count=count).reshape(shape)
+
+
 class Occupancy:
     """Blocked cells of a grid under a set of inflated spheres that change one at a time.
+
+    Each grid is a count per cell of the spheres that cover it, 2 bytes a cell (4 beyond 65,535
+    objects, so a count can never overflow), committed only where a belief writes. The core and
+    body counts serve only ways out of blocked cells: they are made from the current belief the
+    first time a way out needs them (``ways_out``) and kept up to date from then on, so an
+    episode that never starts in a blocked cell, or the ground truth's plan, never makes them.
 
     Args:
         grid: the voxel grid.
         centres_m: (N, 3) sphere centres; their number and positions never change.
+        index: their spatial index (``navsim.spatial``), where the caller has one.
     """
 
-    def __init__(self, grid: VoxelGrid, centres_m: np.ndarray) -> None:
+    def __init__(
+        self, grid: VoxelGrid, centres_m: np.ndarray, index: SphereIndex | None = None
+    ) -> None:
         self.grid = grid
-        self._centres = np.asarray(centres_m, dtype=float)
-        self._counts = np.zeros(grid.shape, dtype=np.int32)
-        self._core_counts = np.zeros(grid.shape, dtype=np.int32)
-        self._body_counts = np.zeros(grid.shape, dtype=np.int32)
-        self._blocking_radius = np.full(len(self._centres), np.nan)
-        self._body_radius = np.full(len(self._centres), np.nan)
+        self._centres = np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3)
+        n = len(self._centres)
+        self._dtype = np.uint16 if n < np.iinfo(np.uint16).max else np.uint32
+        self._counts = lazy_zeros(grid.shape, self._dtype)
+        self._core_counts: np.ndarray | None = None
+        self._body_counts: np.ndarray | None = None
+        self._blocking_radius = np.full(n, np.nan)
+        self._body_radius = np.full(n, np.nan)
+        self.max_blocking_radius_m = 0.0
+        self.max_body_radius_m = 0.0
+        # a box holding every blocking sphere ever set (it never shrinks)
+        self.box_m = np.array([[np.inf] * 3, [-np.inf] * 3])
+        self._index = index
+        self.ways_out_made = False
+
+    @property
+    def index(self) -> SphereIndex:
+        """The spatial index of the centres (built on first use where none was given)."""
+        if self._index is None:
+            size = tuple(float(n * self.grid.cell_m) for n in self.grid.shape)
+            self._index = build_index(self._centres, np.zeros(len(self._centres)), size)
+        return self._index
+
+    @property
+    def counts(self) -> np.ndarray:
+        """(nx, ny, nz) unsigned counts of blocking spheres per cell (read only: nonzero blocks)."""
+        return self._counts
+
+    def is_blocked(self, cell: tuple[int, int, int]) -> bool:
+        """True where at least one believed object blocks the cell."""
+        return bool(self._counts[cell])
 
     @property
     def blocked(self) -> np.ndarray:
         """(nx, ny, nz) bool: True where at least one believed object blocks the cell."""
         return self._counts > 0
+
+    def ways_out(self) -> tuple[np.ndarray, np.ndarray]:
+        """(core counts, body counts) per cell, made from the current belief on first use."""
+        if self._core_counts is None:
+            self._core_counts = lazy_zeros(self.grid.shape, self._dtype)
+            self._body_counts = lazy_zeros(self.grid.shape, self._dtype)
+            half = 0.5 * self.grid.margin_m
+            for i in np.flatnonzero(~np.isnan(self._blocking_radius)):
+                self._add(self._core_counts, i, self._blocking_radius[i] - half, +1)
+            for i in np.flatnonzero(~np.isnan(self._body_radius)):
+                self._add(self._body_counts, i, self._body_reach(self._body_radius[i]), +1)
+            self.ways_out_made = True
+        return self._core_counts, self._body_counts
 
     @property
     def core_blocked(self) -> np.ndarray:
@@ -83,17 +159,30 @@ class Occupancy:
 
         The core is the sphere with half the margin: clearance + radius + margin / 2.
         """
-        return self._core_counts > 0
+        return self.ways_out()[0] > 0
 
     def core_blocked_except(self, indices: np.ndarray) -> np.ndarray:
         """``core_blocked`` as if spheres ``indices`` had no core (the zones a drone is in)."""
-        counts = self._core_counts.copy()
+        with self.cores_removed(indices) as cores:
+            return cores > 0
+
+    @contextlib.contextmanager
+    def cores_removed(self, indices: np.ndarray) -> Iterator[np.ndarray]:
+        """The core counts with spheres ``indices`` taken out, put back on leaving the block.
+
+        The counts are changed in place for the duration (no grid is copied): nothing else may
+        use this occupancy meanwhile.
+        """
+        cores, _ = self.ways_out()
         half = 0.5 * self.grid.margin_m
-        for i in np.atleast_1d(indices):
-            radius = self._blocking_radius[i]
-            if not np.isnan(radius):
-                self._add(counts, i, radius - half, -1)
-        return counts > 0
+        removed = [int(i) for i in np.atleast_1d(indices) if not np.isnan(self._blocking_radius[i])]
+        for i in removed:
+            self._add(cores, i, self._blocking_radius[i] - half, -1)
+        try:
+            yield cores
+        finally:
+            for i in removed:
+                self._add(cores, i, self._blocking_radius[i] - half, +1)
 
     @property
     def body_blocked(self) -> np.ndarray:
@@ -101,12 +190,26 @@ class Occupancy:
 
         Marked are the centres within sqrt(B^2 + m^2) of a believed obstacle of body radius B.
         """
-        return self._body_counts > 0
+        return self.ways_out()[1] > 0
 
     @property
     def blocking_radius_m(self) -> np.ndarray:
         """(N,) blocking radius per sphere (clearance + radius + margin); NaN where none."""
         return self._blocking_radius.copy()
+
+    @property
+    def blocking_radii(self) -> np.ndarray:
+        """``blocking_radius_m`` without the copy: a read-only view that follows ``set``."""
+        view = self._blocking_radius.view()
+        view.setflags(write=False)
+        return view
+
+    @property
+    def body_radii(self) -> np.ndarray:
+        """``body_radius_m`` without the copy: a read-only view that follows ``set``."""
+        view = self._body_radius.view()
+        view.setflags(write=False)
+        return view
 
     @property
     def body_radius_m(self) -> np.ndarray:
@@ -140,26 +243,27 @@ class Occupancy:
             if body_radius_m is None
             else np.atleast_1d(np.asarray(body_radius_m, dtype=float))
         )
-        half = 0.5 * self.grid.margin_m
-        flipped = False
-        for i, radius, body in zip(indices, blocking, bodies):
-            old = self._blocking_radius[i]
-            if not _same(old, radius):
-                if not np.isnan(old):
-                    flipped |= self._add(self._counts, i, old, -1)
-                    self._add(self._core_counts, i, old - half, -1)
-                if not np.isnan(radius):
-                    flipped |= self._add(self._counts, i, radius, +1)
-                    self._add(self._core_counts, i, radius - half, +1)
-                self._blocking_radius[i] = radius
-            old_body = self._body_radius[i]
-            if not _same(old_body, body):
-                if not np.isnan(old_body):
-                    self._add(self._body_counts, i, self._body_reach(old_body), -1)
-                if not np.isnan(body):
-                    self._add(self._body_counts, i, self._body_reach(body), +1)
-                self._body_radius[i] = body
-        return flipped
+        made = self._core_counts is not None
+        extremes = np.array([self.max_blocking_radius_m, self.max_body_radius_m])
+        flipped = _set_many(
+            self._counts,
+            self._core_counts if made else self._counts,
+            self._body_counts if made else self._counts,
+            made,
+            self._centres,
+            self._blocking_radius,
+            self._body_radius,
+            np.asarray(indices, dtype=np.int64),
+            blocking,
+            bodies,
+            0.5 * self.grid.margin_m,
+            self.grid.margin_m,
+            self.grid.cell_m,
+            self.box_m,
+            extremes,
+        )
+        self.max_blocking_radius_m, self.max_body_radius_m = float(extremes[0]), float(extremes[1])
+        return bool(flipped)
 
     def _body_reach(self, body_m: float) -> float:
         return math.sqrt(body_m * body_m + self.grid.margin_m**2)
@@ -201,8 +305,51 @@ def _add_ball(counts, cx, cy, cz, radius, delta, cell):
     return flipped
 
 
-def _same(a: float, b: float) -> bool:
-    return a == b or (math.isnan(a) and math.isnan(b))
+@numba.njit(cache=True)
+def _set_many(counts, cores, body_counts, made, centres, blocking, body_radius, indices,
+              new_blocking, new_body, half, margin, cell, box, extremes):  # fmt: skip
+    """``Occupancy.set`` in one call; True if a blocked cell flipped.
+
+    Per sphere in order, its old balls are taken out and its new ones added (cores and bodies
+    only where ``made``).
+
+    ``box`` (low and high corners) grows to hold every blocking sphere set, ``extremes``
+    (largest blocking radius, largest body radius) to hold their radii.
+    """
+    flipped = False
+    for k in range(indices.shape[0]):
+        i = indices[k]
+        cx, cy, cz = centres[i, 0], centres[i, 1], centres[i, 2]
+        old, radius = blocking[i], new_blocking[k]
+        if not (old == radius or (old != old and radius != radius)):
+            if old == old:
+                if old >= 0:
+                    flipped |= _add_ball(counts, cx, cy, cz, old, -1, cell)
+                if made and old - half >= 0:
+                    _add_ball(cores, cx, cy, cz, old - half, -1, cell)
+            if radius == radius:
+                if radius >= 0:
+                    flipped |= _add_ball(counts, cx, cy, cz, radius, 1, cell)
+                if made and radius - half >= 0:
+                    _add_ball(cores, cx, cy, cz, radius - half, 1, cell)
+                extremes[0] = max(extremes[0], radius)
+                for j in range(3):
+                    box[0, j] = min(box[0, j], centres[i, j] - radius)
+                    box[1, j] = max(box[1, j], centres[i, j] + radius)
+            blocking[i] = radius
+        old_body, body = body_radius[i], new_body[k]
+        if not (old_body == body or (old_body != old_body and body != body)):
+            if made:
+                if old_body == old_body:
+                    reach = math.sqrt(old_body * old_body + margin * margin)
+                    _add_ball(body_counts, cx, cy, cz, reach, -1, cell)
+                if body == body:
+                    reach = math.sqrt(body * body + margin * margin)
+                    _add_ball(body_counts, cx, cy, cz, reach, 1, cell)
+            if body == body:
+                extremes[1] = max(extremes[1], body)
+            body_radius[i] = body
+    return flipped
 
 
 def belief_radii(

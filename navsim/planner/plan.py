@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import math
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-from navsim.geometry import segment_clearance, segment_deepening
+from navsim.geometry import segment_clearance_among, segment_deepening_among
 from navsim.planner.grid import Occupancy, VoxelGrid
 from navsim.planner.search import PlanResult, astar, escape, plan_through
 from navsim.planner.shorten import shorten_path
+from navsim.spatial import near_point
 
 
 @dataclass(frozen=True)
@@ -84,13 +87,14 @@ def plan_path(
     is no plan.
     """
     grid = occupancy.grid
-    blocked = occupancy.blocked
+    blocked = occupancy.counts
     position = np.asarray(position_m, dtype=float)
     goal = np.asarray(goal_m, dtype=float)
     own = grid.cell_of(position)
     goal_cells = goal_region(grid, goal, goal_radius_m)
     reaches_goal = True
-    if not blocked[own]:
+    inside = occupancy.is_blocked(own)
+    if not inside:
         result = astar(blocked, own, goal_cells, cell_m=grid.cell_m, max_expansions=max_expansions)
     else:
         result, reaches_goal = _way_out(
@@ -102,17 +106,19 @@ def plan_path(
     points = np.vstack([position, grid.centres_of(result.path)])
     if reaches_goal:
         points = np.vstack([points, goal])
-    waypoints = shorten_path(points, centres_m, occupancy.blocking_radius_m)
+    blocking = occupancy.blocking_radii
+    reach = occupancy.max_blocking_radius_m
+    waypoints = shorten_path(
+        points, centres_m, blocking, index=occupancy.index, reach_m=reach, box_m=occupancy.box_m
+    )
     escape_segments = 0
-    if blocked[own]:
-        blocking = occupancy.blocking_radius_m
-        centres = np.ascontiguousarray(centres_m, dtype=float).reshape(-1, 3)
-        while escape_segments < len(waypoints) - 1 and (
-            segment_clearance(
-                waypoints[escape_segments], waypoints[escape_segments + 1], centres, blocking
-            )
-            < 0.0
-        ):
+    if inside:
+        index, centres = occupancy.index, occupancy.index.centres_m
+        while escape_segments < len(waypoints) - 1:
+            a, b = waypoints[escape_segments], waypoints[escape_segments + 1]
+            near = index.near_segment(a, b, reach)
+            if segment_clearance_among(a, b, centres, blocking, near) >= 0.0:
+                break
             escape_segments += 1
     return Plan(
         waypoints_m=waypoints, grid=result, escape_segments=escape_segments,
@@ -132,45 +138,51 @@ def _way_out(
     """The grid path of a drone in a blocked cell (see ``plan_path``); True if it reaches the goal.
 
     Every tier keeps the bodies: sources by an exact first segment, steps outside
-    ``Occupancy.body_blocked``.
+    ``Occupancy.body_blocked``. The avoided cells are the core and body counts themselves
+    (a cell is avoided where either is nonzero), so no grid is built per plan.
     """
     grid = occupancy.grid
-    blocked = occupancy.blocked
-    centres = np.ascontiguousarray(centres_m, dtype=float).reshape(-1, 3)
-    zones = occupancy.blocking_radius_m - grid.margin_m
+    blocked = occupancy.counts
+    cores, body = occupancy.ways_out()
+    zones = occupancy.blocking_radii - grid.margin_m
+    near = occupancy.index.near_point(position, max(occupancy.max_blocking_radius_m, 0.0))
     with np.errstate(invalid="ignore"):
-        holding = np.flatnonzero(np.linalg.norm(centres - position, axis=1) < zones)
-    body = occupancy.body_blocked
-    strict = (occupancy.core_blocked | body, zones + allowance_m)
-    tiers = [strict]
+        inside = np.linalg.norm(occupancy.index.centres_m[near] - position, axis=1) < zones[near]
+    holding = near[inside]
+    keep_reach = occupancy.max_blocking_radius_m - grid.margin_m + allowance_m
+    tiers = [((cores, body), zones + allowance_m)]
     if holding.size:
         others = zones + allowance_m
         others[holding] = np.nan
-        tiers.append((occupancy.core_blocked_except(holding) | body, others))
+        tiers.append((None, others))
     starts = []
     for avoid, keep in tiers:
-        sources, costs = _first_cells(occupancy, position, centres, avoid, keep)
-        starts.append((sources, costs, avoid))
-        if len(sources):
-            result = plan_through(
-                blocked, sources, costs, goal_cells, cell_m=grid.cell_m, avoid=avoid,
-                escape_weight=escape_weight, max_expansions=max_expansions,
-            )  # fmt: skip
-            if result is not None:
-                return result, True
+        with contextlib.ExitStack() as stack:
+            if avoid is None:
+                avoid = (stack.enter_context(occupancy.cores_removed(holding)), body)
+            sources, costs = _first_cells(occupancy, position, avoid, keep, keep_reach)
+            starts.append((sources, costs))
+            if len(sources):
+                result = plan_through(
+                    blocked, sources, costs, goal_cells, cell_m=grid.cell_m, avoid=avoid,
+                    escape_weight=escape_weight, max_expansions=max_expansions,
+                )  # fmt: skip
+                if result is not None:
+                    return result, True
     if not holding.size:
         return None, False  # outside every zone and walled in by them: nothing worth flying
     # no way on: leave the zones it is in and hover outside, if that enters no other zone
-    sources, costs, avoid = starts[-1]
+    sources, costs = starts[-1]
     if len(sources):
-        lead = escape(
-            blocked, sources, costs, cell_m=grid.cell_m, avoid=avoid,
-            max_expansions=max_expansions,
-        )  # fmt: skip
+        with occupancy.cores_removed(holding) as without:
+            lead = escape(
+                blocked, sources, costs, cell_m=grid.cell_m, avoid=(without, body),
+                max_expansions=max_expansions,
+            )  # fmt: skip
         if lead is not None:
             return lead, False
     # walled in by other zones too: cross them to the nearest free cell, if it leads on
-    sources, costs = _first_cells(occupancy, position, centres, body, None)
+    sources, costs = _first_cells(occupancy, position, (body, body), None, 0.0)
     if not len(sources):
         return None, False
     lead = escape(
@@ -188,40 +200,68 @@ def _way_out(
 def _first_cells(
     occupancy: Occupancy,
     position_m: np.ndarray,
-    centres_m: np.ndarray,
-    avoid: np.ndarray,
+    avoid: tuple[np.ndarray, np.ndarray],
     zones_m: np.ndarray | None,
+    zones_max_m: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Cells a drone in a blocked cell may head for first, with their distances in metres.
 
     A cell centre may be up to half a cell diagonal from the drone, so the first cell is any of
-    the 27 around it (its own included) outside ``avoid`` whose straight segment from the drone
-    goes deeper into no believed body (``segment_deepening`` against the body radii) and, when
-    ``zones_m`` (clearance + radius per object) is given, into no believed zone either.
+    the 27 around it (its own included) zero in both ``avoid`` grids whose straight segment from
+    the drone goes deeper into no believed body (``segment_deepening`` against the body radii)
+    and, when ``zones_m`` (clearance + radius per object) is given, into no believed zone
+    either (``zones_max_m``: at least every finite one of them). The segments are at most
+    three half cell diagonals long, so only the objects whose centres lie within that plus the
+    largest radius of the drone are tested: no other can be entered.
     """
     grid = occupancy.grid
-    own = np.array(grid.cell_of(position_m))
-    neighbours = own + _AROUND
-    neighbours = neighbours[np.all((neighbours >= 0) & (neighbours < grid.shape), axis=1)]
-    neighbours = neighbours[~avoid[tuple(neighbours.T)]]
-    centres = grid.centres_of(neighbours)
-    keep = _reachable(
-        np.asarray(position_m, dtype=np.float64), centres, centres_m, occupancy.body_radius_m,
-        np.full(len(centres_m), np.nan) if zones_m is None else zones_m,
+    position = np.asarray(position_m, dtype=np.float64)
+    reach = 3.0 * grid.margin_m + max(occupancy.max_body_radius_m, zones_max_m)
+    return _first_cells_near(
+        position, np.array(grid.cell_of(position), dtype=np.int64), float(grid.cell_m),
+        avoid[0], avoid[1], occupancy.body_radii, _NO_ZONES if zones_m is None else zones_m,
+        zones_m is not None, occupancy.index.arrays, reach,
     )  # fmt: skip
-    return neighbours[keep], np.linalg.norm(centres[keep] - position_m, axis=1)
+
+
+_NO_ZONES = np.full(1, np.nan)
 
 
 @numba.njit(cache=True)
-def _reachable(position, targets, centres, bodies, zones):
-    """Per target, True when the segment from ``position`` goes deeper into no body or zone."""
-    keep = np.zeros(targets.shape[0], dtype=np.bool_)
-    for k in range(targets.shape[0]):
-        keep[k] = (
-            segment_deepening(position, targets[k], centres, bodies) >= 0.0
-            and segment_deepening(position, targets[k], centres, zones) >= 0.0
-        )
-    return keep
+def _first_cells_near(position, own, cell, avoid, also_avoid, bodies, zones, use_zones, index,
+                      reach):  # fmt: skip
+    """The cells of ``_first_cells`` (the 27 in x, y, z order) and their distances."""
+    starts, order, dims, index_cell, centres = index
+    near = near_point(starts, order, dims, index_cell, centres, position, reach)
+    nx, ny, nz = avoid.shape
+    cells = np.empty((27, 3), dtype=np.int64)
+    costs = np.empty(27)
+    target = np.empty(3)
+    found = 0
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                x, y, z = own[0] + dx, own[1] + dy, own[2] + dz
+                if not (0 <= x < nx and 0 <= y < ny and 0 <= z < nz):
+                    continue
+                if avoid[x, y, z] or also_avoid[x, y, z]:
+                    continue
+                target[0] = (x + 0.5) * cell
+                target[1] = (y + 0.5) * cell
+                target[2] = (z + 0.5) * cell
+                if segment_deepening_among(position, target, centres, bodies, near) < 0.0:
+                    continue
+                if use_zones and (
+                    segment_deepening_among(position, target, centres, zones, near) < 0.0
+                ):
+                    continue
+                cells[found, 0], cells[found, 1], cells[found, 2] = x, y, z
+                e0 = target[0] - position[0]
+                e1 = target[1] - position[1]
+                e2 = target[2] - position[2]
+                costs[found] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                found += 1
+    return cells[:found].copy(), costs[:found].copy()
 
 
 def goal_region(grid: VoxelGrid, goal_m: np.ndarray, radius_m: float) -> np.ndarray:
@@ -243,6 +283,3 @@ def _goal_region(grid: VoxelGrid, goal: tuple[float, ...], radius_m: float) -> n
     region = np.vstack([own[None, :], others])
     region.setflags(write=False)
     return region
-
-
-_AROUND = np.array([(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)])

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from navsim.planner.grid import lazy_zeros
+
 SQRT2 = math.sqrt(2.0)
 SQRT3 = math.sqrt(3.0)
 
@@ -158,14 +160,15 @@ def _to_box(v: int, lo: int, hi: int) -> int:
 
 
 @numba.njit(cache=True)
-def _search(blocked, avoid, weight, starts, start_g, goals, offsets, step_costs, max_expansions,
-            ws_g, parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
+def _search(blocked, avoid, also_avoid, weight, starts, start_g, goals, offsets, step_costs,
+            max_expansions, ws_g, parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
     """A* over flat cell indices from ``starts`` to the nearest of ``goals`` through free cells.
 
     ``start_g`` are the starts' initial costs in cells (all zero for a plain search). A start
-    may be blocked: from a blocked cell the search may step into any cell outside ``avoid``,
-    at ``weight`` times the step's length, and from a free cell only into free cells, so a
-    path leaves the blocked region once and never re-enters it (a way out, then the rest).
+    may be blocked: from a blocked cell the search may step into any cell that is zero in both
+    ``avoid`` and ``also_avoid``, at ``weight`` times the step's length, and from a free cell
+    only into free cells, so a path leaves the blocked region once and never re-enters it (a
+    way out, then the rest).
     With free starts this is plain A* through free cells.
     The heuristic is the octile distance to the bounding box of the goal cells: a distance to
     a fixed set, so admissible and consistent, and exact for a single goal. The workspace
@@ -176,6 +179,7 @@ def _search(blocked, avoid, weight, starts, start_g, goals, offsets, step_costs,
     nx, ny, nz = blocked.shape
     flat = blocked.ravel()
     keep_out = avoid.ravel()
+    keep_out_too = also_avoid.ravel()
     deltas = (offsets[:, 0] * ny + offsets[:, 1]) * nz + offsets[:, 2]
     x0, y0, z0 = nx, ny, nz
     x1 = y1 = z1 = -1
@@ -213,7 +217,7 @@ def _search(blocked, avoid, weight, starts, start_g, goals, offsets, step_costs,
             if closed[nb] == call:
                 continue
             if leaving:
-                if keep_out[nb]:
+                if keep_out[nb] or keep_out_too[nb]:
                     continue
                 cost = g_node + weight * step_costs[k]
             else:
@@ -236,17 +240,18 @@ def _search(blocked, avoid, weight, starts, start_g, goals, offsets, step_costs,
 
 
 @numba.njit(cache=True)
-def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansions, ws_g,
-            parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
+def _escape(blocked, avoid, also_avoid, sources, source_g, offsets, step_costs, max_expansions,
+            ws_g, parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
     """Dijkstra from several sources through blocked cells until a free cell is popped.
 
-    Cells marked in ``avoid`` are never entered. ``source_g`` are the sources' initial costs
-    in cells. Returns (first exit or -1, its cost in cells, expansions); sources have parent
-    -1.
+    Cells nonzero in ``avoid`` or ``also_avoid`` are never entered. ``source_g`` are the
+    sources' initial costs in cells. Returns (first exit or -1, its cost in cells,
+    expansions); sources have parent -1.
     """
     nx, ny, nz = blocked.shape
     flat = blocked.ravel()
     keep_out = avoid.ravel()
+    keep_out_too = also_avoid.ravel()
     deltas = (offsets[:, 0] * ny + offsets[:, 1]) * nz + offsets[:, 2]
     size = 0
     for k in range(sources.shape[0]):
@@ -268,7 +273,7 @@ def _escape(blocked, avoid, sources, source_g, offsets, step_costs, max_expansio
             if not interior and (cx < 0 or cy < 0 or cz < 0 or cx >= nx or cy >= ny or cz >= nz):
                 continue
             nb = node + deltas[k]
-            if closed[nb] == call or keep_out[nb]:
+            if closed[nb] == call or keep_out[nb] or keep_out_too[nb]:
                 continue
             cost = g_node + step_costs[k]
             fresh = seen[nb] != call
@@ -303,18 +308,25 @@ class _Workspace:
     """Search arrays for one grid size, allocated once per process and reused by every call.
 
     ``call`` stamps which entries belong to the current search, so a call costs nothing to
-    reset. The indexed heap holds each cell at most once.
+    reset. The indexed heap holds each cell at most once. The arrays are as large as the grid
+    but committed only where a search writes (``navsim.planner.grid.lazy_zeros``): 44 bytes
+    per cell a search reaches (g and the two heap keys 8 each, parent, stamps, heap position
+    and heap cell 4 each), nothing for the others.
     """
 
+    bytes_per_cell = 3 * 8 + 5 * 4
+
     def __init__(self, n_cells: int) -> None:
-        self.g = np.empty(n_cells)
-        self.parent = np.empty(n_cells, dtype=np.int64)
-        self.seen = np.zeros(n_cells, dtype=np.int64)
-        self.closed = np.zeros(n_cells, dtype=np.int64)
-        self.where = np.empty(n_cells, dtype=np.int64)
-        self.hf = np.empty(n_cells)
-        self.hg = np.empty(n_cells)
-        self.hn = np.empty(n_cells, dtype=np.int64)
+        if n_cells >= np.iinfo(np.int32).max:
+            raise ValueError(f"a grid of {n_cells:,} cells is more than a search can index")
+        self.g = lazy_zeros(n_cells, np.float64)
+        self.parent = lazy_zeros(n_cells, np.int32)
+        self.seen = lazy_zeros(n_cells, np.int32)
+        self.closed = lazy_zeros(n_cells, np.int32)
+        self.where = lazy_zeros(n_cells, np.int32)
+        self.hf = lazy_zeros(n_cells, np.float64)
+        self.hg = lazy_zeros(n_cells, np.float64)
+        self.hn = lazy_zeros(n_cells, np.int32)
         self.call = 0
 
     def next_call(self) -> int:
@@ -329,15 +341,25 @@ _WORKSPACES: dict[tuple[int, int], _Workspace] = {}
 
 
 def _workspace(n_cells: int, slot: int = 0) -> _Workspace:
-    """Slot 0 serves A*, slot 1 the way out, so a combined plan can trace both legs."""
+    """Slot 0 serves A*, slot 1 the way out, so a combined plan can trace both legs.
+
+    One workspace per grid size and slot is kept (the last size used): a process that moves on
+    to another grid size gives the old arrays back.
+    """
     ws = _WORKSPACES.get((n_cells, slot))
     if ws is None:
+        for key in [key for key in _WORKSPACES if key[1] == slot]:
+            del _WORKSPACES[key]
         ws = _WORKSPACES[(n_cells, slot)] = _Workspace(n_cells)
     return ws
 
 
 def _check_grid(blocked: np.ndarray) -> np.ndarray:
-    blocked = np.ascontiguousarray(blocked, dtype=np.bool_)
+    """A 3-D C-contiguous bool or unsigned-count grid (nonzero: blocked), copied only if needed."""
+    blocked = np.asarray(blocked)
+    if blocked.dtype not in (np.bool_, np.uint8, np.uint16, np.uint32):
+        blocked = blocked.astype(np.bool_)
+    blocked = np.ascontiguousarray(blocked)
     if blocked.ndim != 3:
         raise ValueError(f"blocked must be a 3-D array, got shape {blocked.shape}")
     return blocked
@@ -350,9 +372,26 @@ def _flat(cell, shape: tuple[int, ...], name: str) -> int:
 
 
 def _flat_many(cells: np.ndarray, shape: tuple[int, ...], name: str) -> np.ndarray:
-    """(K, 3) cells -> (K,) flat indices (plain Python: K is small, numpy's overhead is not)."""
-    rows = np.asarray(cells, dtype=np.int64).reshape(-1, 3).tolist()
-    return np.array([_flat(row, shape, name) for row in rows], dtype=np.int64)
+    """(K, 3) cells -> (K,) flat indices; a cell outside the grid is an error naming it."""
+    rows = np.ascontiguousarray(cells, dtype=np.int64).reshape(-1, 3)
+    flat = _flat_rows(rows, shape[0], shape[1], shape[2])
+    if flat.size and flat.min() < 0:
+        bad = rows[int(np.argmin(flat))]
+        raise ValueError(f"{name} cell {tuple(int(c) for c in bad)} is outside the grid {shape}")
+    return flat
+
+
+@numba.njit(cache=True)
+def _flat_rows(rows, nx, ny, nz):
+    """Flat index per (x, y, z) row, -1 for a row outside the grid."""
+    out = np.empty(rows.shape[0], dtype=np.int64)
+    for k in range(rows.shape[0]):
+        x, y, z = rows[k, 0], rows[k, 1], rows[k, 2]
+        if 0 <= x < nx and 0 <= y < ny and 0 <= z < nz:
+            out[k] = (x * ny + y) * nz + z
+        else:
+            out[k] = -1
+    return out
 
 
 @numba.njit(cache=True)
@@ -369,7 +408,7 @@ def _cells_of(flat, ny, nz):
 def _free_goals(blocked: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """Flat indices of the goal cells that are free (a blocked goal cannot be reached)."""
     goals = _flat_many(goal, blocked.shape, "goal")
-    return goals[~blocked.flat[goals]]
+    return goals[blocked.flat[goals] == 0]
 
 
 @functools.lru_cache(maxsize=8)
@@ -379,11 +418,19 @@ def _no_avoid(shape: tuple[int, ...]) -> np.ndarray:
     return mask
 
 
-def _avoid_mask(avoid: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
-    mask = np.zeros(shape, dtype=np.bool_) if avoid is None else _check_grid(avoid)
-    if mask.shape != shape:
-        raise ValueError(f"avoid must have the grid's shape {shape}, got {mask.shape}")
-    return mask
+def _avoid_masks(
+    avoid: np.ndarray | tuple[np.ndarray, ...] | None, shape: tuple[int, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Two grids whose nonzero cells are avoided: ``avoid``, or both of a pair (their union)."""
+    if avoid is None:
+        return _no_avoid(shape), _no_avoid(shape)
+    masks = [_check_grid(a) for a in (avoid if isinstance(avoid, tuple) else (avoid,))]
+    if len(masks) not in (1, 2):
+        raise ValueError(f"avoid must be one grid or a pair, got {len(masks)}")
+    for mask in masks:
+        if mask.shape != shape:
+            raise ValueError(f"avoid must have the grid's shape {shape}, got {mask.shape}")
+    return masks[0], masks[-1]
 
 
 def _cells(flat: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -397,18 +444,19 @@ def escape(
     source_costs: np.ndarray,
     *,
     cell_m: float = 1.0,
-    avoid: np.ndarray | None = None,
+    avoid: np.ndarray | tuple[np.ndarray, np.ndarray] | None = None,
     max_expansions: int | None = None,
 ) -> PlanResult | None:
     """The cheapest way from any source cell out of the blocked region.
 
     Args:
-        blocked: (nx, ny, nz) bool occupancy.
+        blocked: (nx, ny, nz) occupancy: bool, or unsigned counts (nonzero: blocked).
         sources: (K, 3) candidate first cells.
         source_costs: (K,) cost of reaching each source, in metres.
         cell_m: cell edge length in metres.
-        avoid: optional (nx, ny, nz) bool: cells the way out must not enter (e.g. cells whose
-            centres lie inside a believed zone itself); default none.
+        avoid: optional (nx, ny, nz) grid, or a pair of them: cells nonzero in any the way out
+            must not enter (e.g. cells whose centres lie inside a believed zone itself);
+            default none.
         max_expansions: search budget (default: one per cell).
 
     Returns:
@@ -418,11 +466,12 @@ def escape(
     blocked = _check_grid(blocked)
     shape = blocked.shape
     flat_sources = _flat_many(sources, shape, "source")
-    keep_out = _avoid_mask(avoid, shape)
+    keep_out, keep_out_too = _avoid_masks(avoid, shape)
     ws = _workspace(blocked.size, 1)
     exit_cell, cost, used = _escape(
         blocked,
         keep_out,
+        keep_out_too,
         flat_sources,
         np.asarray(source_costs, dtype=np.float64) / cell_m,
         _OFFSETS,
@@ -449,7 +498,7 @@ def astar(
     """Shortest 26-connected path from ``start`` to ``goal`` through free cells.
 
     Args:
-        blocked: (nx, ny, nz) bool, True where a cell may not be entered.
+        blocked: (nx, ny, nz) bool or unsigned counts, nonzero where a cell may not be entered.
         start: start cell; if it is blocked the path first leaves the blocked region by the
             cheapest way out (see ``escape``).
         goal: the goal cell, or a (K, 3) array of goal cells: the path ends at the cheapest
@@ -477,8 +526,8 @@ def astar(
         s = _flat(lead.path[-1], shape, "exit")
     ws = _workspace(blocked.size)
     end, leg_cost, used = _search(
-        blocked, _no_avoid(shape), 1.0, np.array([s]), np.zeros(1), goals, _OFFSETS,
-        _STEP_COSTS, budget, *ws.arrays(), ws.next_call(),
+        blocked, _no_avoid(shape), _no_avoid(shape), 1.0, np.array([s]), np.zeros(1), goals,
+        _OFFSETS, _STEP_COSTS, budget, *ws.arrays(), ws.next_call(),
     )  # fmt: skip
     if end < 0:
         return None
@@ -494,7 +543,7 @@ def plan_through(
     goal: np.ndarray,
     *,
     cell_m: float = 1.0,
-    avoid: np.ndarray | None = None,
+    avoid: np.ndarray | tuple[np.ndarray, np.ndarray] | None = None,
     escape_weight: float = 1.0,
     max_expansions: int | None = None,
 ) -> PlanResult | None:
@@ -507,12 +556,12 @@ def plan_through(
     with no way on when another exit leads to the goal.
 
     Args:
-        blocked: (nx, ny, nz) bool occupancy.
+        blocked: (nx, ny, nz) occupancy: bool, or unsigned counts (nonzero: blocked).
         sources: (K, 3) first cells (blocked or free).
         source_costs: (K,) cost of reaching each source, in metres.
         goal: (3,) goal cell or (G, 3) goal cells.
         cell_m: cell edge length in metres.
-        avoid: optional cells the way out must not enter.
+        avoid: optional grid, or pair of grids, of cells the way out must not enter (nonzero).
         escape_weight: cost factor (>= 1) of steps inside the blocked region.
         max_expansions: budget of each leg's search (default: one per cell).
 
@@ -526,11 +575,11 @@ def plan_through(
     goals = _free_goals(blocked, goal)
     if goals.size == 0:
         return None
-    keep_out = _avoid_mask(avoid, shape)
+    keep_out, keep_out_too = _avoid_masks(avoid, shape)
     budget = blocked.size if max_expansions is None else int(max_expansions)
     ws = _workspace(blocked.size)
     end, _, used = _search(
-        blocked, keep_out, float(escape_weight), flat_sources,
+        blocked, keep_out, keep_out_too, float(escape_weight), flat_sources,
         np.asarray(source_costs, dtype=np.float64) / cell_m, goals, _OFFSETS, _STEP_COSTS,
         budget, *ws.arrays(), ws.next_call(),
     )  # fmt: skip

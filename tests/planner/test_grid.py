@@ -1,9 +1,11 @@
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from navsim.planner.grid import Occupancy, VoxelGrid
+from navsim.planner.grid import Occupancy, VoxelGrid, lazy_zeros
 
 
 def brute_force_blocked(grid, centres, radii):
@@ -72,3 +74,61 @@ def test_every_point_of_a_free_cell_keeps_the_uninflated_distance():
     points = (free[rng.integers(0, len(free), 20000)] + rng.random((20000, 3))) * grid.cell_m
     distance = np.linalg.norm(points[:, None, :] - centres[None], axis=-1)
     assert np.all(distance >= keep[None, :] - 1e-12)
+
+
+def random_occupancy(seed, make_ways_out_first):
+    rng = np.random.default_rng(seed)
+    grid = VoxelGrid((40.0, 30.0, 20.0), 2.0)
+    centres = rng.uniform(-2, 42, (25, 3)) * np.array([1.0, 0.75, 0.5])
+    occupancy = Occupancy(grid, centres)
+    if make_ways_out_first:
+        occupancy.ways_out()
+    for _ in range(200):
+        i = rng.integers(0, 25)
+        new = np.nan if rng.random() < 0.3 else rng.uniform(2.0, 9.0)
+        body = np.nan if np.isnan(new) else rng.uniform(0.5, 2.0)
+        occupancy.set(np.array([i]), np.array([new]), np.array([body]))
+    return grid, centres, occupancy
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_way_out_grids_made_late_equal_those_kept_from_the_start(seed):
+    grid, centres, late = random_occupancy(seed, make_ways_out_first=False)
+    _, _, early = random_occupancy(seed, make_ways_out_first=True)
+    assert early.ways_out_made and not late.ways_out_made
+    for a, b in zip(early.ways_out(), late.ways_out()):
+        np.testing.assert_array_equal(a, b)
+    bodies = late.body_radius_m
+    reach = np.sqrt(bodies**2 + grid.margin_m**2)
+    np.testing.assert_array_equal(late.body_blocked, brute_force_blocked(grid, centres, reach))
+
+
+def test_cores_can_be_taken_out_for_a_while_and_come_back():
+    grid, centres, occupancy = random_occupancy(5, make_ways_out_first=False)
+    before = occupancy.ways_out()[0].copy()
+    held = np.flatnonzero(~np.isnan(occupancy.blocking_radius_m))[:3]
+    cores = occupancy.blocking_radius_m - 0.5 * grid.margin_m
+    cores[held] = np.nan
+    expected = brute_force_blocked(grid, centres, np.where(cores >= 0, cores, np.nan))
+    np.testing.assert_array_equal(occupancy.core_blocked_except(held), expected)
+    np.testing.assert_array_equal(occupancy.ways_out()[0], before)
+    assert not np.array_equal(expected, occupancy.core_blocked)
+
+
+def test_counts_take_two_bytes_a_cell_and_four_beyond_65535_objects():
+    grid = VoxelGrid((8.0, 8.0, 8.0), 2.0)
+    assert Occupancy(grid, np.zeros((65_534, 3))).counts.dtype == np.uint16
+    assert Occupancy(grid, np.zeros((65_535, 3))).counts.dtype == np.uint32
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs Linux /proc")
+def test_a_lazy_grid_costs_memory_only_where_it_is_written():
+    def resident_bytes():
+        return int(Path("/proc/self/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+    before = resident_bytes()
+    grid = lazy_zeros((1000, 1000, 50), np.float64)  # 400 MB if committed
+    grid[500, 500, ::7] = 1.0
+    grid[0, 0, 0] = 2.0
+    assert resident_bytes() - before < 16 * 2**20
+    assert grid.sum() == 10.0 and grid.dtype == np.float64 and grid.flags.writeable
