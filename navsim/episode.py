@@ -29,7 +29,7 @@ from navsim.geometry import segment_clearance, segment_deepening
 from navsim.perception.model import episode_matrix
 from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.perception.sight import Heading
-from navsim.physics import Physics
+from navsim.physics import Physics, physics_window
 from navsim.planner.grid import Occupancy, VoxelGrid, belief_radii
 from navsim.planner.plan import Plan, plan_path
 from navsim.scoring import (
@@ -80,7 +80,7 @@ def ground_truth_plan(scenario: Scenario, world: World) -> Plan | None:
     Objects without a zone (bg) do not block. None when the truth leaves no path.
     """
     grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
-    occupancy = Occupancy(grid, world.centres_m)
+    occupancy = Occupancy(grid, world.centres_m, world.index)
     occupancy.set(
         np.arange(world.n_objects),
         *belief_radii(world.radii_m, world.zones_m, _body_m(scenario), grid.margin_m),
@@ -122,7 +122,17 @@ def generated_truth_reference(
 
     Cached per process: every agent at a seed shares it.
     """
-    return truth_reference(scenario, scenario_world(scenario, n_objects, seed))
+    return truth_reference(scenario, generated_world(scenario, n_objects, seed))
+
+
+@functools.lru_cache(maxsize=2)
+def generated_world(scenario: Scenario, n_objects: int, seed: int) -> World:
+    """The world of (scenario, N, seed), shared: nothing may write to its arrays.
+
+    Cached per process for the last two: a sweep flies every agent of a seed in a row, and they
+    share the world, its spatial index and its physics model.
+    """
+    return scenario_world(scenario, n_objects, seed)
 
 
 def _body_m(scenario: Scenario) -> float:
@@ -173,7 +183,7 @@ def run_episode(
     """
     wall_start = time.perf_counter()
     if world is None:
-        world = scenario_world(scenario, n_objects, seed)
+        world = generated_world(scenario, n_objects, seed)
         truth_m, truth_s = generated_truth_reference(scenario, n_objects, seed)
     else:
         truth_m, truth_s = truth_reference(scenario, world)
@@ -182,14 +192,14 @@ def run_episode(
     goal = np.asarray(scenario.world.goal_m, dtype=float)
     centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
 
-    physics = Physics(world, drone)
+    physics = Physics(world, drone, window_m=physics_window(world))
     physics.reset(start)
     matrix = episode_matrix(agent.model, episode_rng(seed, n_objects, agent.name))
     sensor = scenario.perception if agent.perception is None else agent.perception
     sampler = LabelSampler(world, matrix, sensor, seed=seed, agent=agent.name, model=agent.model)
     heading = Heading(goal - start, sensor.heading_min_speed_mps)
     grid = VoxelGrid(scenario.world.size_m, planner_cfg.cell_m)
-    occupancy = Occupancy(grid, world.centres_m)
+    occupancy = Occupancy(grid, world.centres_m, world.index)
     # believed standoff per label, from the surface to the drone's centre (NaN: traversable)
     label_zone = agent.model.clearance_array + scenario.scoring.centre_offset_m(drone.radius_m)
     body_m = _body_m(scenario)
@@ -197,7 +207,8 @@ def run_episode(
     guard_m = np.full(world.n_objects, np.nan)  # believed bodies the tracker keeps out of
     believed_zone_m = np.full(world.n_objects, np.nan)  # believed zones about the centres
     late = np.zeros(world.n_objects, dtype=bool)  # believed an obstacle too late to stop
-    tracker = PathTracker(drone, planner_cfg)
+    tracker = PathTracker(drone, planner_cfg, world.index)
+    reach_m = 0.0  # at least every believed body and zone radius: what the guards look for
     substep_s = drone.physics_timestep_s
     scorer = GroundTruthScorer(
         world, goal, scenario.world.goal_radius_m, substep_s, drone, planner_cfg.speed_gain
@@ -237,11 +248,14 @@ def run_episode(
                                                      grid.margin_m)):  # fmt: skip
                 # a way out with no way on is flown to its end, where the drone plans again,
                 # unless its exit is no longer free
-                need_plan = leaving is None or bool(occupancy.blocked[leaving])
+                need_plan = leaving is None or occupancy.is_blocked(leaving)
             obstacle = ~np.isnan(zone)
             newly = changed[obstacle & np.isnan(guard_m[changed])]
             guard_m[changed] = np.where(obstacle, contact_m[changed] + CONTACT_MARGIN_M, np.nan)
             believed_zone_m[changed] = zone + world.radii_m[changed]
+            if obstacle.any():
+                reach_m = max(reach_m, float(np.nanmax(believed_zone_m[changed])),
+                              float(np.nanmax(guard_m[changed])))  # fmt: skip
             late[newly] = ~braking_clears(position, velocity, centres[newly], contact_m[newly],
                                           drone, planner_cfg.speed_gain)  # fmt: skip
             if flying and newly.size and not need_plan:
@@ -282,11 +296,10 @@ def run_episode(
                 if not plan.reaches_goal:
                     leaving = grid.cell_of(plan.waypoints_m[-1])
                 tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments)
-                zones_now = occupancy.blocking_radius_m - grid.margin_m
-                from_inside = segment_clearance(position, position, centres, zones_now) < 0.0
+                from_inside = _inside_a_zone(occupancy, position)
             else:
                 plan_failures += 1
-                no_way_out += bool(occupancy.blocked[grid.cell_of(position)])
+                no_way_out += occupancy.is_blocked(grid.cell_of(position))
             if on_plan is not None:
                 on_plan(t0, plan, occupancy.blocking_radius_m - grid.margin_m)
             if trace is not None:
@@ -303,10 +316,10 @@ def run_episode(
             break
         bodies = (centres, guard_m)
         if flying:
-            accel = tracker.command(position, velocity, bodies, believed_zone_m)
+            accel = tracker.command(position, velocity, bodies, believed_zone_m, reach_m)
             escape_steps += tracker.last_careful
         else:
-            accel = tracker.brake_command(velocity, position, bodies, believed_zone_m)
+            accel = tracker.brake_command(velocity, position, bodies, believed_zone_m, reach_m)
         if trace is not None:
             plan_index = len(trace.plans) - 1 if flying else -1
             trace.steps.append(_trace_step(t0, position, velocity, accel, sampler, plan_index))
@@ -392,6 +405,14 @@ def run_episode(
     if trace is not None:
         trace.result = result.to_dict()
     return result
+
+
+def _inside_a_zone(occupancy: Occupancy, position: np.ndarray) -> bool:
+    """True when the drone's centre is inside a believed zone (blocking radius - margin)."""
+    index = occupancy.index
+    near = index.near_point(position, occupancy.max_blocking_radius_m)
+    zones = occupancy.blocking_radii[near] - occupancy.grid.margin_m
+    return segment_clearance(position, position, index.centres_m[near], zones) < 0.0
 
 
 def _crosses(chain_m: np.ndarray, centres_m: np.ndarray, radii_m: np.ndarray) -> bool:

@@ -246,3 +246,34 @@ def test_zones_to_the_drones_surface_are_kept_by_the_oracle_and_scored_wider(ora
     wide = make_world([((40.0, 46.5, 12.0), 1.0, OOD)], zones=[12.25])
     grown = run_episode(surface, BLIND, n_objects=1, seed=0, world=wide)
     assert grown.max_intrusion_m == pytest.approx(centre.max_intrusion_m + 0.25, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("agent_name", "n", "seed"),
+    [("oracle", 1200, 0), ("binary-t075", 1200, 1), ("yolov8-aot-m0", 900, 2)],
+)
+def test_an_episode_that_looks_only_nearby_is_the_episode_that_tests_every_object(
+    monkeypatch, agent_name, n, seed
+):
+    from navsim import physics, spatial
+    from navsim.world import World
+
+    side = 300.0
+    config = WorldConfig(size_m=(side, side, 24.0), start_m=(2.0, 150.0, 12.0),
+                         goal_m=(298.0, 150.0, 12.0))  # fmt: skip
+    scenario = Scenario(world=config, scoring=ScoringConfig(time_limit_s=150.0))
+    world = generate_world(config, scenario.scoring, n, seed)
+    agent = resolve_agent(agent_name)
+    nearby = Trace()
+    result = run_episode(scenario, agent, n_objects=n, seed=seed, world=world, trace=nearby)
+    assert not world.index.whole and physics.physics_window(world) is not None
+    # every query tests every object and one MuJoCo model holds every object
+    monkeypatch.setattr(spatial, "INDEX_MIN_OBJECTS", 10**9)
+    monkeypatch.setattr(physics, "WINDOW_MIN_OBJECTS", 10**9)
+    every = World(world.config, world.centres_m, world.radii_m, world.classes, world.zones_m)
+    all_trace = Trace()
+    reference = run_episode(scenario, agent, n_objects=n, seed=seed, world=every, trace=all_trace)
+    assert every.index.whole and physics.physics_window(every) is None
+    assert record(result) == record(reference)
+    assert nearby.steps == all_trace.steps and nearby.plans == all_trace.plans
+    assert result.replans > 5 and result.belief_changes > 50
