@@ -5,15 +5,17 @@ hundreds of millions of voxels (a kilometre-scale volume at 2 m cells), a millio
 more parallel episodes than the memory holds. ``work_problem`` finds these from the scenario
 alone and returns a one-line refusal with the estimate; ``--allow-large`` skips the check.
 
-The memory estimate is the arrays an episode allocates, from the code:
+The memory estimate is the arrays an episode allocates, from the code, as if every cell were
+touched (a search that finds no path visits every cell it can reach); the planner's grids are
+committed only where written (``navsim.planner.grid.lazy_zeros``), so an episode usually holds a
+small part of this:
 
-- per planner cell: the occupancy's two int32 count grids (8 B), the eight 8-byte arrays of
-  each of the two search workspaces (A*, and the way out of a blocked cell, allocated the first
-  time one is needed: 128 B) and the bool blocked grid of a plan (1 B):
-  ``PLANNER_BYTES_PER_CELL``;
-- per object: the occupancy's cached masks of the cells it blocks, one for each clearance its
-  labels may give it and one for each core (a bool per cell of the object's bounding box), plus
-  ``OBJECT_BYTES`` for its MuJoCo geom and its rows in the world, sampler and scorer arrays;
+- per planner cell: the occupancy's count grid and the two the ways out use (2 bytes each, 4
+  beyond 65,535 objects) and the two search workspaces, A* and the way out of a blocked cell
+  (44 bytes each, ``navsim.planner.search._Workspace``): ``PLANNER_BYTES_PER_CELL``;
+- per object: ``OBJECT_BYTES`` for its rows in the world, index, sampler, scorer, occupancy and
+  episode arrays and its label stream once drawn (MuJoCo holds only the objects near the drone
+  in large worlds, ``navsim.physics.physics_window``);
 - per worker process: ``PROCESS_BYTES`` for the interpreter, numpy, numba and MuJoCo.
 """
 
@@ -28,28 +30,35 @@ from navsim.config import Scenario
 from navsim.perception.model import PerceptionModel
 from navsim.planner.grid import VoxelGrid
 
-PLANNER_BYTES_PER_CELL = 2 * 4 + 2 * 8 * 8 + 1
-"""Bytes allocated per voxel: two int32 count grids, two search workspaces of eight 8-byte
-arrays each, one bool grid."""
+COUNT_BYTES = 2
+"""Bytes of one cell of a count grid (uint16; uint32 from 65,535 objects on)."""
+
+WORKSPACE_BYTES = 44
+"""Bytes of one cell of a search workspace (three 8-byte and five 4-byte arrays)."""
+
+PLANNER_BYTES_PER_CELL = 3 * COUNT_BYTES + 2 * WORKSPACE_BYTES
+"""Bytes per voxel if every one were touched: three count grids and two search workspaces."""
 
 OBJECT_BYTES = 1_000
-"""Bytes per object besides its masks: about 700 for its MuJoCo geom in the model and the data
-(measured with mujoco 4.0: mj_sizeModel grows 560 B per geom, the data 130 B) and about 300 for
-its rows in the per-object arrays."""
+"""Bytes per object: about 250 for its rows in the per-object arrays and about 700 for its label
+stream (a numpy Generator, made when the object is first drawn). Measured: a 1 km episode grows
+by about 0.9 kB per object from N = 11,700 to N = 100,000."""
 
 PROCESS_BYTES = 300 * 2**20
-"""Resident memory of a process with navsim loaded (measured: about 280 MB), per worker."""
+"""Resident memory of a process with navsim loaded and its kernels compiled (measured: about
+210 MB after a small episode), per worker."""
 
 MAX_CELLS = 10_000_000
 """Largest planner grid started without ``--allow-large`` (an assumption, not a physical
-limit): 520 times the paper's 40 x 40 x 12 grid, about 0.7 GB per episode; an A* search that
-finds no path visits every cell of it."""
+limit): 520 times the paper's 40 x 40 x 12 grid and 1.3 times the 1 km box's 500 x 500 x 30, up to
+0.9 GB per episode if a search reached every cell."""
 
-MAX_OBJECTS = 10_000
-"""Largest N started without ``--allow-large`` (an assumption, not a physical limit): 40 times
-the paper's densest world (N = 240). Sensing tests every object at every control step and
-MuJoCo's model build grows faster than N: an N = 30,000 episode takes about 25 s on a 2-core
-machine, a million objects hours."""
+MAX_OBJECTS = 100_000
+"""Largest N started without ``--allow-large`` (an assumption, not a physical limit): 400 times
+the paper's densest world (N = 240). A control step costs what is near the drone, so N costs in
+drawing the world and marking the ground truth's occupancy: measured in the 1 km box (oracle,
+2 cores), N = 11,700 takes 0.2 s of ground truth and 0.5 s of episode, N = 100,000 2.5 s and
+2.2 s (every mission blocked) and 330 MB in all; a million objects would take minutes."""
 
 
 @dataclass(frozen=True)
@@ -72,28 +81,18 @@ class EpisodeEstimate:
         return math.prod(self.grid_shape)
 
 
-def _mask_cells(radius_m: float, grid: VoxelGrid) -> int:
-    """Cells of the bounding box of a ball of ``radius_m``, clipped to the grid."""
-    per_axis = [min(n, math.floor(2 * radius_m / grid.cell_m) + 1) for n in grid.shape]
-    return math.prod(per_axis)
-
-
 def estimate_episode(
     scenario: Scenario, n_objects: int, models: Iterable[PerceptionModel]
 ) -> EpisodeEstimate:
-    """Estimate what an episode at N = ``n_objects`` allocates, for the costliest of ``models``."""
+    """Estimate what an episode at N = ``n_objects`` allocates (``models``: the agents flown).
+
+    The models do not change the estimate (a belief's cost is in the grids already counted);
+    they are taken so that a caller need not know that.
+    """
+    del models
     grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
-    largest_radius = scenario.world.radius_range_m[1]
-    masks = 0
-    for model in models:
-        clearances = [c for c in model.clearance_m if c is not None]
-        blocking = [c + largest_radius + grid.margin_m for c in clearances]
-        cells = sum(
-            _mask_cells(r, grid) + _mask_cells(r - grid.margin_m / 2, grid) for r in blocking
-        )
-        masks = max(masks, cells)
-    per_object = OBJECT_BYTES + masks
-    total = PLANNER_BYTES_PER_CELL * math.prod(grid.shape) + per_object * n_objects
+    per_cell = PLANNER_BYTES_PER_CELL + (3 * 2 if n_objects >= 65_535 else 0)
+    total = per_cell * math.prod(grid.shape) + OBJECT_BYTES * n_objects
     return EpisodeEstimate(grid.shape, n_objects, total)
 
 
@@ -152,8 +151,8 @@ def work_problem(
         )
     if largest.n_objects > MAX_OBJECTS:
         return (
-            f"N = {largest.n_objects:,} objects is more than the {MAX_OBJECTS:,} checked (every "
-            f"control step senses every object; MuJoCo's build grows faster than N), about "
+            f"N = {largest.n_objects:,} objects is more than the {MAX_OBJECTS:,} checked (drawing "
+            f"the world and the ground truth's occupancy grow with N), about "
             f"{gib(largest.bytes)} per episode: fewer objects, or {anyway}"
         )
     available = available_memory_bytes() if available_bytes is None else available_bytes

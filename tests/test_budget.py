@@ -1,9 +1,12 @@
 """Work too large to start: estimates checked against what an episode really allocates."""
 
+import json
 import math
+import subprocess
+import sys
 import time
-import tracemalloc
 
+import numpy as np
 import pytest
 
 import navsim.budget as budget
@@ -11,29 +14,67 @@ from navsim.agents import resolve_agent
 from navsim.budget import estimate_episode, gib, work_problem
 from navsim.cli import main
 from navsim.config import Scenario, WorldConfig
-from navsim.episode import run_episode
 
 ORACLE = resolve_agent("oracle")
 MODELS = [resolve_agent(n).model for n in ("oracle", "binary-t025", "yolov8-aot-m1")]
 
 
-def test_the_estimate_bounds_what_an_episode_allocates():
-    # a volume 64 times the paper's: the planner grid dominates, as in the refused cases; its
-    # shape is used by no other test, so the search workspaces (kept per shape) are new
+def test_the_per_cell_bytes_are_the_planner_arrays_an_episode_makes():
+    from navsim.planner.grid import Occupancy, VoxelGrid
+    from navsim.planner.search import _Workspace
+
+    grid = VoxelGrid((40.0, 30.0, 20.0), 2.0)
+    cells = math.prod(grid.shape)
+    occupancy = Occupancy(grid, np.zeros((60, 3)))
+    counts = [occupancy.counts, *occupancy.ways_out()]
+    workspaces = [_Workspace(cells), _Workspace(cells)]  # A* and the way out
+    arrays = counts + [a for ws in workspaces for a in ws.arrays()]
+    assert sum(a.nbytes for a in arrays) == budget.PLANNER_BYTES_PER_CELL * cells
+    assert _Workspace.bytes_per_cell == budget.WORKSPACE_BYTES
+    assert occupancy.counts.itemsize == budget.COUNT_BYTES
+
+
+RESIDENT = """
+import json, resource, sys
+import numpy as np
+from navsim.agents import resolve_agent
+from navsim.config import Scenario, WorldConfig
+from navsim.episode import run_episode
+from navsim.world import OOD, World
+
+def peak():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+oracle = resolve_agent("oracle")
+run_episode(Scenario(), oracle, n_objects=60, seed=1)  # load the compiled kernels
+config = WorldConfig(size_m=(322.0, 318.0, 94.0))
+# a shell of unknown obstacles around the goal: no path, so the searches visit every cell
+rng = np.random.default_rng(0)
+directions = rng.normal(size=(60, 3))
+directions /= np.linalg.norm(directions, axis=1)[:, None]
+centres = np.array(config.goal_m) + 16.0 * directions
+world = World(config, centres, np.ones(60), np.full(60, OOD, dtype=np.int8), np.full(60, 12.0))
+before = peak()
+result = run_episode(Scenario(world=config), oracle, n_objects=60, seed=1, world=world)
+print(json.dumps({"grown": peak() - before, "truth_feasible": result.truth_feasible,
+                  "outcome": result.outcome}))
+"""
+
+
+def test_an_episode_whose_searches_visit_every_cell_stays_under_the_estimate():
+    # a volume 64 times the paper's: 161 x 159 x 47 cells, 53 MB per search workspace
     scenario = Scenario(world=WorldConfig(size_m=(322.0, 318.0, 94.0)))
-    run_episode(Scenario(), ORACLE, n_objects=60, seed=1)  # compile and load the kernels first
-    tracemalloc.start()
-    try:
-        run_episode(scenario, ORACLE, n_objects=60, seed=1)
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
     estimate = estimate_episode(scenario, 60, [ORACLE.model])
     assert estimate.grid_shape == (161, 159, 47) and estimate.cells == 161 * 159 * 47
-    # numpy's allocations (MuJoCo's own are not traced) stay under the estimate, and the
-    # counted grids are really there: the count grids, one workspace and a blocked grid
-    one_workspace = (2 * 4 + 8 * 8 + 1) * estimate.cells
-    assert 0.99 * one_workspace <= peak <= estimate.bytes
+    done = subprocess.run([sys.executable, "-c", RESIDENT], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    measured = json.loads(done.stdout.strip().splitlines()[-1])
+    assert measured["outcome"] == "stuck" and not measured["truth_feasible"]
+    # what every visited cell writes is really there (g, parent, two stamps and its heap slot:
+    # 24 bytes; the heap arrays fill only as deep as the heap grows), and it all stays under the
+    # estimate
+    visited = (8 + 4 * 4) * estimate.cells
+    assert 0.9 * visited <= measured["grown"] <= estimate.bytes
 
 
 def test_the_paper_scenario_fits_and_its_estimate_is_small():
@@ -54,7 +95,7 @@ def test_a_kilometre_volume_is_refused_with_its_size():
 
 def test_a_million_objects_are_refused():
     problem = work_problem(Scenario(), [15, 1_000_000], MODELS)
-    assert problem.startswith("N = 1,000,000 objects is more than the 10,000 checked")
+    assert problem.startswith("N = 1,000,000 objects is more than the 100,000 checked")
 
 
 def test_more_workers_than_the_memory_holds_are_refused():
