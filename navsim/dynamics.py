@@ -272,7 +272,7 @@ def braking_clears(
     radii = np.ascontiguousarray(radii_m, dtype=np.float64)
     p = np.asarray(position_m, dtype=np.float64)
     v = np.asarray(velocity_mps, dtype=np.float64)
-    speed = float(np.linalg.norm(v))
+    speed = math.sqrt(v.dot(v))  # np.linalg.norm of a vector: the root of its dot product
     end = p if speed == 0 else p + v * (stopping_distance(speed, drone, gain) / speed)
     if not len(radii):
         return np.zeros(0, dtype=bool)

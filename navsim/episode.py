@@ -207,6 +207,7 @@ def run_episode(
     guard_m = np.full(world.n_objects, np.nan)  # believed bodies the tracker keeps out of
     believed_zone_m = np.full(world.n_objects, np.nan)  # believed zones about the centres
     late = np.zeros(world.n_objects, dtype=bool)  # believed an obstacle too late to stop
+    any_late = False  # late.any(), kept up to date
     tracker = PathTracker(drone, planner_cfg, world.index)
     reach_m = 0.0  # at least every believed body and zone radius: what the guards look for
     substep_s = drone.physics_timestep_s
@@ -264,16 +265,18 @@ def run_episode(
                 need_plan = _crosses(tracker.remaining_chain(position), centres[newly],
                                      world.radii_m[newly] + body_m)  # fmt: skip
             late[changed[~obstacle]] = False
+            any_late = bool(late.any())
             codes = np.where(seen, np.where(obstacle, OBSTACLE, TRAVERSABLE), BELIEF_UNSEEN)
             scorer.believe(changed, codes, zone, position, velocity)
         if step == 0:
             scorer.score(start[None, :])  # the start, under the first belief
         scorer.review(position, velocity)
-        if late.any():
+        if any_late:
             was = np.flatnonzero(late)
             late[was] = ~braking_clears(
                 position, velocity, centres[was], contact_m[was], drone, planner_cfg.speed_gain
             )
+            any_late = bool(late.any())
 
         at_rest = not flying and float(velocity @ velocity) < REST_SPEED_MPS**2
         if at_rest and not np.array_equal(position, planned_at):

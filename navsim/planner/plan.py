@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from navsim.geometry import segment_clearance_among, segment_deepening_among
+from navsim.geometry import segment_clearance, segment_clearance_among, segment_deepening_among
 from navsim.planner.grid import Occupancy, VoxelGrid
 from navsim.planner.search import PlanResult, astar, escape, plan_through
 from navsim.planner.shorten import shorten_path
@@ -116,8 +116,12 @@ def plan_path(
         index, centres = occupancy.index, occupancy.index.centres_m
         while escape_segments < len(waypoints) - 1:
             a, b = waypoints[escape_segments], waypoints[escape_segments + 1]
-            near = index.near_segment(a, b, reach)
-            if segment_clearance_among(a, b, centres, blocking, near) >= 0.0:
+            if index.whole:
+                clearance = segment_clearance(a, b, centres, blocking)
+            else:
+                near = index.near_segment(a, b, reach)
+                clearance = segment_clearance_among(a, b, centres, blocking, near)
+            if clearance >= 0.0:
                 break
             escape_segments += 1
     return Plan(
