@@ -37,16 +37,21 @@ def _sequence(seed: int, *key: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(entropy=seed, spawn_key=key)
 
 
+def _generator(sequence: np.random.SeedSequence) -> np.random.Generator:
+    """``np.random.default_rng(sequence)``, built directly (the same PCG64 stream, less work)."""
+    return np.random.Generator(np.random.PCG64(sequence))
+
+
 def world_rng(seed: int, n_objects: int) -> np.random.Generator:
     """The stream that places the N objects of the world of (seed, N); shared by all agents."""
-    return np.random.default_rng(_sequence(seed, _WORLD, n_objects))
+    return _generator(_sequence(seed, _WORLD, n_objects))
 
 
 def episode_rng(seed: int, n_objects: int, agent: str) -> np.random.Generator:
     """An agent's episode-level stream (e.g. drawing its confusion matrix from a posterior)."""
-    return np.random.default_rng(_sequence(seed, _PERCEPTION, n_objects, *name_key(agent)))
+    return _generator(_sequence(seed, _PERCEPTION, n_objects, *name_key(agent)))
 
 
 def object_rng(seed: int, n_objects: int, agent: str, index: int) -> np.random.Generator:
     """The label stream of object ``index`` as seen by ``agent``: order- and worker-independent."""
-    return np.random.default_rng(_sequence(seed, _OBJECT, n_objects, *name_key(agent), index))
+    return _generator(_sequence(seed, _OBJECT, n_objects, *name_key(agent), index))
