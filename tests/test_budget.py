@@ -2,6 +2,7 @@
 
 import json
 import math
+import os
 import subprocess
 import sys
 import time
@@ -35,15 +36,17 @@ def test_the_per_cell_bytes_are_the_planner_arrays_an_episode_makes():
 
 
 RESIDENT = """
-import json, resource, sys
+import json, os
 import numpy as np
 from navsim.agents import resolve_agent
 from navsim.config import Scenario, WorldConfig
 from navsim.episode import run_episode
 from navsim.world import OOD, World
 
-def peak():
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+def status(field):
+    for line in open("/proc/self/status"):
+        if line.startswith(field + ":"):
+            return int(line.split()[1]) * 1024
 
 oracle = resolve_agent("oracle")
 run_episode(Scenario(), oracle, n_objects=60, seed=1)  # load the compiled kernels
@@ -54,13 +57,16 @@ directions = rng.normal(size=(60, 3))
 directions /= np.linalg.norm(directions, axis=1)[:, None]
 centres = np.array(config.goal_m) + 16.0 * directions
 world = World(config, centres, np.ones(60), np.full(60, OOD, dtype=np.int8), np.full(60, 12.0))
-before = peak()
+with open("/proc/self/clear_refs", "w") as refs:
+    refs.write("5")  # the peak resident size starts again from the current one
+before = status("VmRSS")
 result = run_episode(Scenario(world=config), oracle, n_objects=60, seed=1, world=world)
-print(json.dumps({"grown": peak() - before, "truth_feasible": result.truth_feasible,
-                  "outcome": result.outcome}))
+print(json.dumps({"peak": status("VmHWM") - before, "kept": status("VmRSS") - before,
+                  "truth_feasible": result.truth_feasible, "outcome": result.outcome}))
 """
 
 
+@pytest.mark.skipif(not os.access("/proc/self/clear_refs", os.W_OK), reason="needs Linux /proc")
 def test_an_episode_whose_searches_visit_every_cell_stays_under_the_estimate():
     # a volume 64 times the paper's: 161 x 159 x 47 cells, 53 MB per search workspace
     scenario = Scenario(world=WorldConfig(size_m=(322.0, 318.0, 94.0)))
@@ -70,11 +76,11 @@ def test_an_episode_whose_searches_visit_every_cell_stays_under_the_estimate():
     assert done.returncode == 0, done.stderr
     measured = json.loads(done.stdout.strip().splitlines()[-1])
     assert measured["outcome"] == "stuck" and not measured["truth_feasible"]
-    # what every visited cell writes is really there (g, parent, two stamps and its heap slot:
-    # 24 bytes; the heap arrays fill only as deep as the heap grows), and it all stays under the
-    # estimate
+    # what every visited cell writes is really there, kept in the workspace after the episode
+    # (g, parent, two stamps and its heap slot: 24 bytes; the heap arrays fill only as deep as
+    # the heap grows), and the episode's peak stays under the estimate
     visited = (8 + 4 * 4) * estimate.cells
-    assert 0.9 * visited <= measured["grown"] <= estimate.bytes
+    assert 0.9 * visited <= measured["kept"] <= measured["peak"] <= estimate.bytes
 
 
 def test_the_paper_scenario_fits_and_its_estimate_is_small():
