@@ -8,8 +8,11 @@ the lower cell index, so results are deterministic.
 
 When the start cell is blocked, the search first leaves the blocked region by the cheapest way
 out (Dijkstra through blocked cells to the nearest free cell) and plans from there. The search
-knows nothing of the simulator: a boolean array in, a ``PlanResult`` or ``None`` out, bounded by
-a number of expansions, never by time.
+knows nothing of the simulator: a grid in (bool, or the occupancy's unsigned counts: nonzero is
+blocked), a ``PlanResult`` or ``None`` out, bounded by a number of expansions, never by time.
+Every plan is searched from scratch: a replan in a kilometre world expands about as many cells
+as its path has, so there is little for an incremental search to save (README, Kilometre
+worlds).
 """
 
 from __future__ import annotations
