@@ -30,7 +30,7 @@ from navsim.config import TRUE_CLASSES, Scenario
 from navsim.dynamics import braking_clears
 from navsim.geometry import segment_deepening
 from navsim.perception.sampler import UNSEEN
-from navsim.physics import Physics
+from navsim.physics import Physics, physics_window
 from navsim.planner.grid import Occupancy, VoxelGrid, belief_radii
 from navsim.planner.plan import Plan, plan_path
 from navsim.scoring import (
@@ -90,7 +90,7 @@ def ground_truth_plan(scenario: Scenario, world: World) -> Plan | None:
     Objects without a zone (bg) do not block. None when the truth leaves no path.
     """
     grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
-    occupancy = Occupancy(grid, world.centres_m)
+    occupancy = Occupancy(grid, world.centres_m, world.index)
     occupancy.set(
         np.arange(world.n_objects),
         *belief_radii(world.radii_m, world.zones_m, _body_m(scenario), grid.margin_m),
@@ -132,7 +132,17 @@ def generated_truth_reference(
 
     Cached per process: every agent at a seed shares it.
     """
-    return truth_reference(scenario, scenario_world(scenario, n_objects, seed))
+    return truth_reference(scenario, generated_world(scenario, n_objects, seed))
+
+
+@functools.lru_cache(maxsize=2)
+def generated_world(scenario: Scenario, n_objects: int, seed: int) -> World:
+    """The world of (scenario, N, seed), shared: nothing may write to its arrays.
+
+    Cached per process for the last two: a sweep flies every agent of a seed in a row, and they
+    share the world, its spatial index and its physics model.
+    """
+    return scenario_world(scenario, n_objects, seed)
 
 
 def _body_m(scenario: Scenario) -> float:
@@ -180,7 +190,7 @@ class Episode:
         self.scenario, self.agent = scenario, agent
         self.n_objects, self.seed = n_objects, seed
         if world is None:
-            world = scenario_world(scenario, n_objects, seed)
+            world = generated_world(scenario, n_objects, seed)
             self.truth = generated_truth_reference(scenario, n_objects, seed)
         else:
             self.truth = truth_reference(scenario, world)
@@ -188,7 +198,7 @@ class Episode:
         drone = scenario.drone
         self.start_m = np.asarray(scenario.world.start_m, dtype=float)
         self.goal_m = np.asarray(scenario.world.goal_m, dtype=float)
-        self.physics = Physics(world, drone)
+        self.physics = Physics(world, drone, window_m=physics_window(world))
         self.physics.reset(self.start_m)
         self.sensor = sensor or LabelSensor(scenario, agent, world, n_objects=n_objects, seed=seed)
         self.belief = belief or VoxelBelief(scenario, agent, world)
@@ -199,6 +209,7 @@ class Episode:
         self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self._contact_m = world.radii_m + drone.radius_m
         self._late = np.zeros(world.n_objects, dtype=bool)  # an obstacle believed too late
+        self._any_late = False  # self._late.any(), kept up to date
         self.max_steps = math.ceil(scenario.scoring.time_limit_s / drone.dt_s - 1e-9)
         self.step_index = 0
         self.outcome = "timeout"
@@ -238,16 +249,18 @@ class Episode:
                                                 self._contact_m[newly], drone,
                                                 self.scenario.planner.speed_gain)  # fmt: skip
             self._late[update.indices[update.codes != OBSTACLE]] = False
+            self._any_late = bool(self._late.any())
             self.scorer.believe(update.indices, update.codes, update.zones_m, position, velocity)
         if self.step_index == 0:
             self.scorer.score(self.start_m[None, :])  # the start, under the first belief
         self.scorer.review(position, velocity)
-        if self._late.any():
+        if self._any_late:
             was = np.flatnonzero(self._late)
             self._late[was] = ~braking_clears(
                 position, velocity, self._centres[was], self._contact_m[was], drone,
                 self.scenario.planner.speed_gain,
             )  # fmt: skip
+            self._any_late = bool(self._late.any())
         still = self.at_rest and changed.size == 0
         self.rest_since_s = (
             (t0 if self.rest_since_s is None else self.rest_since_s) if still else None
@@ -443,7 +456,7 @@ class Autopilot:
         occupancy = getattr(belief, "occupancy", None)
         flying = self.plan is not None
         if update.occupancy_changed:
-            self._need_plan = self._leaving is None or bool(occupancy.blocked[self._leaving])
+            self._need_plan = self._leaving is None or occupancy.is_blocked(self._leaving)
         newly = update.new_obstacles
         if flying and newly.size and not self._need_plan:
             # a new body inside blocked cells leaves the occupancy as it was, but it may lie
@@ -480,7 +493,7 @@ class Autopilot:
         else:
             self.stats.plan_failures += 1
             if occupancy is not None:
-                self.stats.no_way_out += bool(occupancy.blocked[grid.cell_of(state.position_m)])
+                self.stats.no_way_out += occupancy.is_blocked(grid.cell_of(state.position_m))
         if self.on_plan is not None and occupancy is not None:
             self.on_plan(state.t_s, plan, occupancy.blocking_radius_m - grid.margin_m)
         trace = episode.trace

@@ -7,6 +7,7 @@ ran before it, in which order, or on which worker.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 
 import numpy as np
@@ -23,6 +24,7 @@ def as_generator(rng: int | np.random.Generator | None) -> np.random.Generator:
     return np.random.default_rng(rng)
 
 
+@functools.lru_cache(maxsize=256)
 def name_key(name: str) -> tuple[int, ...]:
     """A stable 128-bit key for a name, as four 32-bit words (independent of PYTHONHASHSEED)."""
     digest = hashlib.blake2b(name.encode("utf-8"), digest_size=16).digest()
@@ -35,16 +37,21 @@ def _sequence(seed: int, *key: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(entropy=seed, spawn_key=key)
 
 
+def _generator(sequence: np.random.SeedSequence) -> np.random.Generator:
+    """``np.random.default_rng(sequence)``, built directly (the same PCG64 stream, less work)."""
+    return np.random.Generator(np.random.PCG64(sequence))
+
+
 def world_rng(seed: int, n_objects: int) -> np.random.Generator:
     """The stream that places the N objects of the world of (seed, N); shared by all agents."""
-    return np.random.default_rng(_sequence(seed, _WORLD, n_objects))
+    return _generator(_sequence(seed, _WORLD, n_objects))
 
 
 def episode_rng(seed: int, n_objects: int, agent: str) -> np.random.Generator:
     """An agent's episode-level stream (e.g. drawing its confusion matrix from a posterior)."""
-    return np.random.default_rng(_sequence(seed, _PERCEPTION, n_objects, *name_key(agent)))
+    return _generator(_sequence(seed, _PERCEPTION, n_objects, *name_key(agent)))
 
 
 def object_rng(seed: int, n_objects: int, agent: str, index: int) -> np.random.Generator:
     """The label stream of object ``index`` as seen by ``agent``: order- and worker-independent."""
-    return np.random.default_rng(_sequence(seed, _OBJECT, n_objects, *name_key(agent), index))
+    return _generator(_sequence(seed, _OBJECT, n_objects, *name_key(agent), index))

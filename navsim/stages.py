@@ -181,7 +181,7 @@ class VoxelBelief:
     def __init__(self, scenario: Scenario, agent: Agent, world: World) -> None:
         drone = scenario.drone
         self.grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
-        self.occupancy = Occupancy(self.grid, world.centres_m)
+        self.occupancy = Occupancy(self.grid, world.centres_m, world.index)
         self.centres_m = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self.radii_m = world.radii_m
         self.body_m = drone.radius_m + scenario.planner.body_allowance_m
@@ -192,6 +192,7 @@ class VoxelBelief:
         self._contact_m = world.radii_m + drone.radius_m
         self.guard_m = np.full(world.n_objects, np.nan)
         self.zone_m = np.full(world.n_objects, np.nan)
+        self.reach_m = 0.0  # at least every believed body and zone radius: what guards look for
 
     def update(self, changed: np.ndarray, labels: np.ndarray) -> BeliefUpdate:
         """Give objects ``changed`` their new labels (``labels`` holds every object's)."""
@@ -210,6 +211,9 @@ class VoxelBelief:
             obstacle, self._contact_m[changed] + CONTACT_MARGIN_M, np.nan
         )
         self.zone_m[changed] = zone + radii
+        if obstacle.any():
+            self.reach_m = max(self.reach_m, float(np.nanmax(self.zone_m[changed])),
+                               float(np.nanmax(self.guard_m[changed])))  # fmt: skip
         codes = np.where(seen, np.where(obstacle, OBSTACLE, TRAVERSABLE), BELIEF_UNSEEN)
         return BeliefUpdate(changed, codes, zone, bool(flipped), newly)
 
@@ -250,7 +254,8 @@ class GuardedTracker:
     """
 
     def __init__(self, scenario: Scenario, belief: VoxelBelief) -> None:
-        self.tracker = PathTracker(scenario.drone, scenario.planner)
+        # the guards test only the believed spheres near the drone, through the world's index
+        self.tracker = PathTracker(scenario.drone, scenario.planner, belief.occupancy.index)
         self.belief = belief
         self._plan: Plan | None = None
         self.on_way_out = False
@@ -267,12 +272,14 @@ class GuardedTracker:
         if plan is None:
             self.on_way_out = False
             return self.tracker.brake_command(
-                state.velocity_mps, state.position_m, bodies, belief.zone_m
+                state.velocity_mps, state.position_m, bodies, belief.zone_m, belief.reach_m
             )
         if plan is not self._plan:
             self._plan = plan
             self.tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments)
-        accel = self.tracker.command(state.position_m, state.velocity_mps, bodies, belief.zone_m)
+        accel = self.tracker.command(
+            state.position_m, state.velocity_mps, bodies, belief.zone_m, belief.reach_m
+        )
         self.on_way_out = self.tracker.last_careful
         return accel
 

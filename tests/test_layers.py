@@ -17,6 +17,7 @@ LAYERS = {
     "navsim.config": 0,
     "navsim.seeding": 0,
     "navsim.geometry": 0,
+    "navsim.spatial": 0,
     "navsim.world": 1,
     "navsim.physics": 1,
     "navsim.dynamics": 1,
