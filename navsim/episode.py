@@ -219,6 +219,7 @@ class Episode:
         self.rest_since_s: float | None = None  # at rest, seeing nothing new, since then
         self.update = BeliefUpdate.nothing()
         self.state = DroneState(0.0, self.start_m.copy(), np.zeros(3))
+        self._at_rest = True
         if trace is not None:
             trace.world = {
                 **world.to_dict(),
@@ -241,6 +242,7 @@ class Episode:
         t0 = self.step_index * drone.dt_s
         position, velocity = physics.position_m, physics.velocity_mps
         state = self.state = DroneState(t0, position, velocity)
+        self._at_rest = float(velocity @ velocity) < REST_SPEED_MPS**2
         changed = self.sensor.observe(state)
         update = self.update = self.belief.update(changed, self.sensor.labels)
         if update.indices.size:
@@ -261,7 +263,7 @@ class Episode:
                 self.scenario.planner.speed_gain,
             )  # fmt: skip
             self._any_late = bool(self._late.any())
-        still = self.at_rest and changed.size == 0
+        still = self._at_rest and changed.size == 0
         self.rest_since_s = (
             (t0 if self.rest_since_s is None else self.rest_since_s) if still else None
         )
@@ -270,8 +272,7 @@ class Episode:
     @property
     def at_rest(self) -> bool:
         """The drone's speed at this step's start is below ``REST_SPEED_MPS``."""
-        velocity = self.state.velocity_mps
-        return float(velocity @ velocity) < REST_SPEED_MPS**2
+        return self._at_rest
 
     def step(self, accel_mps2: np.ndarray, *, plan_index: int = -1) -> None:
         """Hold ``accel_mps2`` over this control step and score it; end at a goal or a collision.
@@ -289,7 +290,7 @@ class Episode:
                     state.t_s, state.position_m, state.velocity_mps, accel, self.sensor, plan_index
                 )  # fmt: skip
             )
-        if self.at_rest and not accel.any():
+        if self._at_rest and not accel.any():
             positions = np.repeat(state.position_m[None, :], drone.substeps, axis=0)
             contact_substep, contact_object = -1, -1
         else:

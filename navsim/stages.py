@@ -67,9 +67,22 @@ class BeliefUpdate:
 
     @classmethod
     def nothing(cls) -> BeliefUpdate:
-        """The update of a step at which no label changed."""
-        empty = np.empty(0, dtype=np.int64)
-        return cls(empty, empty, np.empty(0), False, empty)
+        """The update of a step at which no label changed (one shared, read-only instance)."""
+        return _NOTHING
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
+_NOTHING = BeliefUpdate(
+    _read_only(np.empty(0, dtype=np.int64)),
+    _read_only(np.empty(0, dtype=np.int64)),
+    _read_only(np.empty(0)),
+    False,
+    _read_only(np.empty(0, dtype=np.int64)),
+)
 
 
 @runtime_checkable
