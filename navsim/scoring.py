@@ -147,22 +147,9 @@ def _score_near(
     starts, order, dims, cell, indexed = index
     reach = _spread(positions) + max_radius + bound
     near = near_point(starts, order, dims, cell, indexed, positions[0], reach)
-    among = near
-    if trapped_ids.size:
-        # near_point's own test, to add exactly the trapped objects it left out
-        wide = reach + 1e-9 * (1.0 + reach)
-        extra = np.empty(trapped_ids.size, dtype=np.int64)
-        n_extra = 0
-        for t in range(trapped_ids.size):
-            i = trapped_ids[t]
-            d0 = centres[i, 0] - positions[0, 0]
-            d1 = centres[i, 1] - positions[0, 1]
-            d2 = centres[i, 2] - positions[0, 2]
-            if not d0 * d0 + d1 * d1 + d2 * d2 <= wide * wide:
-                extra[n_extra] = i
-                n_extra += 1
-        if n_extra:
-            among = np.concatenate((near, extra[:n_extra]))
+    # a trapped object is scored wherever it is; one also in ``near`` is scored twice, which
+    # changes nothing (minima, the cause mask and the trapped flag are idempotent)
+    among = np.concatenate((near, trapped_ids)) if trapped_ids.size else near
     inside, deepest, at_goal, first, cause, margin = _score_substeps(
         positions, centres, radii, zones, classes, out_min, goal, goal_radius, belief,
         believed_zone, trapped, late, run, cause_steps, among,
