@@ -43,7 +43,7 @@ import numpy as np
 
 from navsim.config import PerceptionConfig
 from navsim.perception.model import PerceptionModel, range_bin, range_coverage_problem
-from navsim.perception.sight import in_sight, occluders
+from navsim.perception.sight import SightTest, occluders
 from navsim.seeding import object_rng
 from navsim.spatial import near_point
 from navsim.world import World
@@ -91,16 +91,23 @@ class LabelSampler:
     ) -> None:
         self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self._radii = np.asarray(world.radii_m, dtype=np.float64)
-        self._occluders = occluders(world)
         self._index = world.index
-        self._classes = world.classes
         self._class_list = world.classes.tolist()
         self._cumulative = np.cumsum(np.asarray(matrix, dtype=float), axis=1)
         self._n_labels = self._cumulative.shape[1]
         self._rows = [row.tolist() for row in self._cumulative]
         self._config = config
         self._cos_redraw = math.cos(math.radians(config.redraw_angle_deg))
-        self._in_sight_test = config.fov_deg < 360 or config.occlusion
+        self._in_sight = None
+        if config.fov_deg < 360 or config.occlusion:
+            self._in_sight = SightTest(
+                self._centres,
+                self._radii,
+                occluders(world),
+                fov_deg=config.fov_deg,
+                occlusion=config.occlusion,
+                index=world.index,
+            )
         self._keep = config.redraw_keep_probability
         self._detection, self._detection_bins = None, None
         self._range_rows, self._range_bins = None, None
@@ -156,19 +163,8 @@ class LabelSampler:
             self._last_draw_m[forgotten] = np.nan
         changed = forgotten.tolist()
         candidates = near[due]
-        if self._in_sight_test and candidates.size:
-            visible = in_sight(
-                position,
-                heading,
-                self._centres,
-                self._radii,
-                self._occluders,
-                candidates,
-                fov_deg=config.fov_deg,
-                occlusion=config.occlusion,
-                index=self._index,
-            )
-            candidates = candidates[visible]
+        if self._in_sight is not None and candidates.size:
+            candidates = candidates[self._in_sight(position, heading, candidates)]
         if not candidates.size and not changed:
             self.drawn = self.missed = _NONE
             return _NONE
@@ -206,10 +202,11 @@ class LabelSampler:
                 self.misses[i] += 1
                 return None
         self.draws += 1
-        current = int(self.labels[i])
         keep = self._keep
-        if keep > 0.0 and current != UNSEEN and (keep >= 1.0 or rng.random() < keep):
-            return current
+        if keep > 0.0:
+            current = int(self.labels[i])
+            if current != UNSEEN and (keep >= 1.0 or rng.random() < keep):
+                return current
         if self._range_rows is None:
             row = self._rows[true_class]
         else:

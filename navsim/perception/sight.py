@@ -65,6 +65,78 @@ def occluders(world: World) -> np.ndarray:
     return np.flatnonzero(world.classes != BG).astype(np.int64)
 
 
+class SightTest:
+    """The field-of-view and line-of-sight test of one world, set up once per episode.
+
+    Args:
+        centres_m: (n, 3) object centres.
+        radii_m: (n,) object radii in metres.
+        blocking: indices of the objects that occlude (``occluders``).
+        fov_deg: full cone angle in (0, 360]; 360 tests nothing.
+        occlusion: test the lines of sight.
+        index: optional spatial index of ``centres_m`` (built here without one). Only the
+            occluders whose centres lie within the largest occluder radius of a line of sight
+            are tested: no other can touch it, so the answer is the same as testing them all.
+    """
+
+    def __init__(
+        self,
+        centres_m: np.ndarray,
+        radii_m: np.ndarray,
+        blocking: np.ndarray,
+        *,
+        fov_deg: float,
+        occlusion: bool,
+        index: SphereIndex | None = None,
+    ) -> None:
+        self._centres = np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3)
+        self._radii = np.asarray(radii_m, dtype=np.float64)
+        blocking = np.asarray(blocking, dtype=np.int64)
+        if index is None:
+            centres = self._centres
+            upper = tuple(np.maximum(centres.max(axis=0), 1.0)) if len(centres) else (1.0,) * 3
+            index = build_index(centres, self._radii, upper)
+        self._index = index.arrays
+        self._occluder = np.zeros(len(self._centres), dtype=np.bool_)
+        self._occluder[blocking] = True
+        self._reach = float(self._radii[blocking].max()) if blocking.size else 0.0
+        self._fov_deg = fov_deg
+        self._check_fov = fov_deg < 360.0
+        self._cos_half = math.cos(math.radians(fov_deg / 2.0))
+        self._occlusion = occlusion
+
+    def __call__(
+        self, position_m: np.ndarray, heading: np.ndarray | None, candidates: np.ndarray
+    ) -> np.ndarray:
+        """Per candidate object, whether it is in the field of view and (if asked) in sight.
+
+        Args:
+            position_m: (3,) the drone's centre.
+            heading: (3,) unit heading; read only when ``fov_deg < 360``.
+            candidates: indices of the objects to test.
+
+        Returns:
+            (len(candidates),) bool, in the order of ``candidates``.
+        """
+        if self._check_fov and heading is None:
+            raise ValueError(
+                f"a field of view of {self._fov_deg:g} degrees needs the sensor's heading"
+            )
+        return _in_sight(
+            np.asarray(position_m, dtype=np.float64),
+            np.zeros(3) if heading is None else np.asarray(heading, dtype=np.float64),
+            self._centres,
+            self._radii,
+            self._occluder,
+            np.asarray(candidates, dtype=np.int64),
+            self._cos_half,
+            self._check_fov,
+            self._occlusion,
+            self._index,
+            self._reach,
+        )
+
+
 def in_sight(
     position_m: np.ndarray,
     heading: np.ndarray | None,
@@ -77,50 +149,10 @@ def in_sight(
     occlusion: bool,
     index: SphereIndex | None = None,
 ) -> np.ndarray:
-    """Per candidate object, whether it is in the field of view and (if asked) in line of sight.
-
-    With ``index`` (the spatial index of the same centres) only the occluders whose centres lie
-    within the largest radius of a line of sight are tested: no other can touch it, so the
-    answer is the same as testing them all.
-
-    Args:
-        position_m: (3,) the drone's centre.
-        heading: (3,) unit heading; read only when ``fov_deg < 360``.
-        centres_m: (n, 3) object centres.
-        radii_m: (n,) object radii in metres.
-        blocking: indices of the objects that occlude (``occluders``).
-        candidates: indices of the objects to test.
-        index: optional spatial index of ``centres_m``.
-        fov_deg: full cone angle in (0, 360]; 360 tests nothing.
-        occlusion: test the lines of sight.
-
-    Returns:
-        (len(candidates),) bool, in the order of ``candidates``.
-    """
-    check_fov = fov_deg < 360.0
-    if check_fov and heading is None:
-        raise ValueError(f"a field of view of {fov_deg:g} degrees needs the sensor's heading")
-    centres = np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3)
-    radii = np.asarray(radii_m, dtype=np.float64)
-    blocking = np.asarray(blocking, dtype=np.int64)
-    if index is None:
-        index = build_index(centres, radii, tuple(np.maximum(centres.max(axis=0), 1.0))
-                            if len(centres) else (1.0, 1.0, 1.0))  # fmt: skip
-    occluder = np.zeros(len(centres), dtype=np.bool_)
-    occluder[blocking] = True
-    return _in_sight(
-        np.asarray(position_m, dtype=np.float64),
-        np.zeros(3) if heading is None else np.asarray(heading, dtype=np.float64),
-        centres,
-        radii,
-        occluder,
-        np.asarray(candidates, dtype=np.int64),
-        math.cos(math.radians(fov_deg / 2.0)),
-        check_fov,
-        occlusion,
-        index.arrays,
-        float(radii[blocking].max()) if blocking.size else 0.0,
-    )
+    """``SightTest`` set up and asked once: see there for the arguments and the result."""
+    test = SightTest(centres_m, radii_m, blocking, fov_deg=fov_deg, occlusion=occlusion,
+                     index=index)  # fmt: skip
+    return test(position_m, heading, candidates)
 
 
 @numba.njit(cache=True)
