@@ -240,3 +240,9 @@ class Scenario:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     scoring: ScoringConfig = field(default_factory=ScoringConfig)
     name: str = "default"
+
+    @property
+    def body_m(self) -> float:
+        """What every plan keeps from a believed obstacle's surface, in metres: the drone's
+        radius plus ``planner.body_allowance_m``."""
+        return self.drone.radius_m + self.planner.body_allowance_m

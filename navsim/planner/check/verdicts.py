@@ -276,11 +276,10 @@ def check_query(
     grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
 
     tic = time.perf_counter()
-    occupancy = Occupancy(grid, world.centres_m)
-    body_m = scenario.drone.radius_m + scenario.planner.body_allowance_m
+    occupancy = Occupancy(grid, world.centres_m, world.index)
     occupancy.set(
         np.arange(world.n_objects),
-        *belief_radii(world.radii_m, radii - world.radii_m, body_m, grid.margin_m),
+        *belief_radii(world.radii_m, radii - world.radii_m, scenario.body_m, grid.margin_m),
     )
     budget = scenario.planner.max_expansions or None
     plan = plan_path(
