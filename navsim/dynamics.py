@@ -268,14 +268,14 @@ def braking_clears(
     The braking ray runs ``stopping_distance`` along the velocity. Spheres are (K, 3) centres
     and (K,) radii, e.g. object radius + drone radius for contact.
     """
-    centres = np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3)
     radii = np.ascontiguousarray(radii_m, dtype=np.float64)
+    if not len(radii):
+        return np.zeros(0, dtype=bool)
+    centres = np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3)
     p = np.asarray(position_m, dtype=np.float64)
     v = np.asarray(velocity_mps, dtype=np.float64)
     speed = math.sqrt(v.dot(v))  # np.linalg.norm of a vector: the root of its dot product
     end = p if speed == 0 else p + v * (stopping_distance(speed, drone, gain) / speed)
-    if not len(radii):
-        return np.zeros(0, dtype=bool)
     return _clears_each(p, end, centres, radii)
 
 

@@ -37,6 +37,7 @@ from navsim.scoring import (
     OBSTACLE,
     EpisodeResult,
     GroundTruthScorer,
+    flagged_ids,
     min_completion_time_s,
     polyline_length,
 )
@@ -93,7 +94,7 @@ def ground_truth_plan(scenario: Scenario, world: World) -> Plan | None:
     occupancy = Occupancy(grid, world.centres_m, world.index)
     occupancy.set(
         np.arange(world.n_objects),
-        *belief_radii(world.radii_m, world.zones_m, _body_m(scenario), grid.margin_m),
+        *belief_radii(world.radii_m, world.zones_m, scenario.body_m, grid.margin_m),
     )
     return plan_path(
         occupancy,
@@ -143,10 +144,6 @@ def generated_world(scenario: Scenario, n_objects: int, seed: int) -> World:
     share the world, its spatial index and its physics model.
     """
     return scenario_world(scenario, n_objects, seed)
-
-
-def _body_m(scenario: Scenario) -> float:
-    return scenario.drone.radius_m + scenario.planner.body_allowance_m
 
 
 REST_SPEED_MPS = 1e-9
@@ -209,12 +206,13 @@ class Episode:
         self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self._contact_m = world.radii_m + drone.radius_m
         self._late = np.zeros(world.n_objects, dtype=bool)  # an obstacle believed too late
-        self._any_late = False  # self._late.any(), kept up to date
+        self._late_ids = np.empty(0, dtype=np.int64)  # np.flatnonzero(self._late), kept up to date
         self.max_steps = math.ceil(scenario.scoring.time_limit_s / drone.dt_s - 1e-9)
         self.step_index = 0
         self.outcome = "timeout"
         self.end_time_s = self.max_steps * drone.dt_s
         self.path_length_m = 0.0
+        self.belief_changes = 0  # labels changed (drawn anew or forgotten), over the episode
         self.collision_object: int | None = None
         self.rest_since_s: float | None = None  # at rest, seeing nothing new, since then
         self.update = BeliefUpdate.nothing()
@@ -244,25 +242,27 @@ class Episode:
         state = self.state = DroneState(t0, position, velocity)
         self._at_rest = float(velocity @ velocity) < REST_SPEED_MPS**2
         changed = self.sensor.observe(state)
+        self.belief_changes += changed.size
         update = self.update = self.belief.update(changed, self.sensor.labels)
+        was = self._late_ids  # late before this update: reviewed below, the new ones just now
         if update.indices.size:
             newly = update.new_obstacles
             self._late[newly] = ~braking_clears(position, velocity, self._centres[newly],
                                                 self._contact_m[newly], drone,
                                                 self.scenario.planner.speed_gain)  # fmt: skip
             self._late[update.indices[update.codes != OBSTACLE]] = False
-            self._any_late = bool(self._late.any())
+            self._late_ids = flagged_ids(self._late, was, update.indices)
+            was = was[self._late[was]]
             self.scorer.believe(update.indices, update.codes, update.zones_m, position, velocity)
         if self.step_index == 0:
             self.scorer.score(self.start_m[None, :])  # the start, under the first belief
         self.scorer.review(position, velocity)
-        if self._any_late:
-            was = np.flatnonzero(self._late)
+        if was.size:
             self._late[was] = ~braking_clears(
                 position, velocity, self._centres[was], self._contact_m[was], drone,
                 self.scenario.planner.speed_gain,
             )  # fmt: skip
-            self._any_late = bool(self._late.any())
+            self._late_ids = self._late_ids[self._late[self._late_ids]]
         still = self._at_rest and changed.size == 0
         self.rest_since_s = (
             (t0 if self.rest_since_s is None else self.rest_since_s) if still else None
@@ -370,8 +370,8 @@ class Episode:
             no_way_out=pilot.no_way_out,
             escape_time_s=round(pilot.escape_steps * drone.dt_s, 9),
             guard_brakes=pilot.guard_brakes,
-            belief_changes=getattr(self.sensor, "sampler", self.sensor).changes,
-            labels_drawn=getattr(self.sensor, "sampler", self.sensor).draws,
+            belief_changes=self.belief_changes,
+            labels_drawn=getattr(self.sensor, "draws", 0),
             min_dist_id_m=minima[0],
             min_dist_ood_m=minima[1],
             min_dist_bg_m=minima[2],
@@ -447,17 +447,18 @@ class Autopilot:
         self._need_plan = True
         self._planned_at = episode.start_m
         self._leaving: tuple[int, int, int] | None = None  # exit cell of a way out, no way on
-        self._body_m = _body_m(episode.scenario)
+        self._body_m = episode.scenario.body_m
+        # a voxel belief's grid and occupancy (None for a belief without them)
+        self._grid = getattr(episode.belief, "grid", None)
+        self._occupancy = getattr(episode.belief, "occupancy", None)
 
     def act(self) -> np.ndarray | None:
         """The acceleration for this control step (after ``Episode.perceive``), or None."""
         episode = self.episode
-        state, update, belief = episode.state, episode.update, episode.belief
-        grid = getattr(belief, "grid", None)
-        occupancy = getattr(belief, "occupancy", None)
+        state, update = episode.state, episode.update
         flying = self.plan is not None
         if update.occupancy_changed:
-            self._need_plan = self._leaving is None or occupancy.is_blocked(self._leaving)
+            self._need_plan = self._leaving is None or self._occupancy.is_blocked(self._leaving)
         newly = update.new_obstacles
         if flying and newly.size and not self._need_plan:
             # a new body inside blocked cells leaves the occupancy as it was, but it may lie
@@ -470,7 +471,7 @@ class Autopilot:
         if at_rest and not np.array_equal(state.position_m, self._planned_at):
             self._need_plan = True  # braking has moved it since its last try: try once more
         if self._need_plan:
-            self._replan(state, grid, occupancy)
+            self._replan(state)
             flying = self.plan is not None
         if at_rest and not flying and update.indices.size == 0:
             return None
@@ -479,8 +480,8 @@ class Autopilot:
             self.stats.escape_steps += self.controller.on_way_out
         return accel
 
-    def _replan(self, state: DroneState, grid, occupancy) -> None:
-        episode = self.episode
+    def _replan(self, state: DroneState) -> None:
+        episode, grid, occupancy = self.episode, self._grid, self._occupancy
         self._planned_at = state.position_m
         tic = time.perf_counter()
         plan = self.planner.plan(episode.belief, state.position_m, episode.goal_m)
@@ -579,7 +580,6 @@ def _crosses(chain_m: np.ndarray, centres_m: np.ndarray, radii_m: np.ndarray) ->
 
 
 def _trace_step(t, position, velocity, accel, sensor: Sensor, plan: int) -> dict:
-    sampler = getattr(sensor, "sampler", None)
     return {
         "t": round(t, 9),
         "p": position.tolist(),
@@ -587,9 +587,15 @@ def _trace_step(t, position, velocity, accel, sensor: Sensor, plan: int) -> dict
         "a": accel.tolist(),
         "labels": sensor.labels.tolist(),
         "plan": plan,
-        "drawn": [] if sampler is None else sampler.drawn.tolist(),
-        "missed": [] if sampler is None else sampler.missed.tolist(),
+        "drawn": _listed(sensor, "drawn"),
+        "missed": _listed(sensor, "missed"),
     }
+
+
+def _listed(sensor: Sensor, name: str) -> list[int]:
+    """The sensor's index array ``name`` as a list, [] for a sensor without one."""
+    values = getattr(sensor, name, None)
+    return [] if values is None else values.tolist()
 
 
 def _trace_plan(t: float, plan: Plan | None) -> dict:

@@ -376,7 +376,7 @@ class GroundTruthScorer:
         )
         obstacle = np.asarray(codes) == OBSTACLE
         self._trapped[indices] = obstacle & (surface < zones)
-        self._trapped_ids = _still(self._trapped, self._trapped_ids, indices)
+        self._trapped_ids = flagged_ids(self._trapped, self._trapped_ids, indices)
         if self._trapped[indices].any():
             self._run[0] = 1
         self._late[indices] = False
@@ -387,7 +387,7 @@ class GroundTruthScorer:
                 self._radii[candidates] + self._believed_zone[candidates], self._drone,
                 self._gain,
             )  # fmt: skip
-        self._late_ids = _still(self._late, self._late_ids, indices)
+        self._late_ids = flagged_ids(self._late, self._late_ids, indices)
 
     def review(self, position_m: np.ndarray, velocity_mps: np.ndarray) -> None:
         """At a control step's start: end late beliefs the drone has recovered from.
@@ -462,7 +462,7 @@ class GroundTruthScorer:
         }
 
 
-def _still(flags: np.ndarray, held: np.ndarray, changed: np.ndarray) -> np.ndarray:
+def flagged_ids(flags: np.ndarray, held: np.ndarray, changed: np.ndarray) -> np.ndarray:
     """Ascending indices among ``held`` and ``changed`` whose flag is set."""
     new = changed[flags[changed]]
     if new.size:

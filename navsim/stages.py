@@ -87,7 +87,12 @@ _NOTHING = BeliefUpdate(
 
 @runtime_checkable
 class Sensor(Protocol):
-    """What the drone observes: one label per object (-1: never observed)."""
+    """What the drone observes: one label per object (-1: never observed).
+
+    A sensor may also count its draws (``draws``: the record's ``labels_drawn``) and name the
+    objects drawn and missed at the last observation (``drawn``, ``missed``: the trace's); one
+    without them records 0 and nothing.
+    """
 
     labels: np.ndarray
     """(N,) the label index held for each object; -1 where it has never been observed."""
@@ -170,6 +175,21 @@ class LabelSensor:
         """(N,) label per object, -1 unseen."""
         return self.sampler.labels
 
+    @property
+    def draws(self) -> int:
+        """Labels drawn so far (detected objects with a draw due)."""
+        return self.sampler.draws
+
+    @property
+    def drawn(self) -> np.ndarray:
+        """The objects whose label was drawn at the last observation."""
+        return self.sampler.drawn
+
+    @property
+    def missed(self) -> np.ndarray:
+        """The objects with a draw due at the last observation that were not detected."""
+        return self.sampler.missed
+
     def observe(self, state: DroneState) -> np.ndarray:
         """Turn the heading with the velocity, then perceive from the position."""
         return self.sampler.perceive(state.position_m, self.heading.update(state.velocity_mps))
@@ -197,7 +217,7 @@ class VoxelBelief:
         self.occupancy = Occupancy(self.grid, world.centres_m, world.index)
         self.centres_m = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self.radii_m = world.radii_m
-        self.body_m = drone.radius_m + scenario.planner.body_allowance_m
+        self.body_m = scenario.body_m
         # believed standoff per label, from the surface to the drone's centre (NaN: traversable)
         self.label_zone_m = agent.model.clearance_array + scenario.scoring.centre_offset_m(
             drone.radius_m
