@@ -243,6 +243,8 @@ class Scenario:
 
     @property
     def body_m(self) -> float:
-        """What every plan keeps from a believed obstacle's surface, in metres: the drone's
-        radius plus ``planner.body_allowance_m``."""
+        """What every plan keeps from a believed obstacle's surface (m).
+
+        The drone's radius plus ``planner.body_allowance_m``.
+        """
         return self.drone.radius_m + self.planner.body_allowance_m
