@@ -134,7 +134,7 @@ class PathTracker:
         brake = clip_norm(-self.gain * velocity_mps / self.dt_s, self.max_accel)
         if bodies is None or position_m is None:
             return brake
-        mode = _BRAKE if zones_m is None else _BRAKE_IN_ZONES
+        mode = _TRACK if zones_m is None else _BRAKE_IN_ZONES
         return self._guard(position_m, velocity_mps, brake, brake, bodies, zones_m, max_radius_m,
                            mode)[0]  # fmt: skip
 
@@ -292,9 +292,9 @@ GUARD_SLACK_M = 8.0
 """How far beyond the reach of a step the guards look (a speed choice: commands do not depend on
 it; see ``_guard_near``)."""
 
-_TRACK, _TRACK_CAREFULLY, _BRAKE, _BRAKE_IN_ZONES = 0, 1, 2, 3
-"""What ``_guard_near`` guards: a tracking command (on a way out: against the zones too), or a
-brake (with the zones: bent away from them)."""
+_TRACK, _TRACK_CAREFULLY, _BRAKE_IN_ZONES = 0, 1, 2
+"""What ``_guard_near`` guards: a command against the bodies (a tracking command or a brake),
+a tracking command on a way out (against the zones too), or a brake bent away from the zones."""
 
 _NO_INDEX = (np.zeros(2, np.int64), np.zeros(0, np.int64), np.ones(3, np.int64), 1.0,
              np.zeros((0, 3)))  # fmt: skip
@@ -329,29 +329,38 @@ def _guard_near(p, v, accel, brake, centres, radii, zones, mode, index, max_radi
         cap = GUARD_SLACK_M
     if mode == _BRAKE_IN_ZONES:
         if _step_keeps_out(p, v, brake, centres, radii, dt, max_accel, gain):
-            guarded, changed, exact = _zone_guard(
-                p, v, brake, brake, centres, radii, zones, dt, max_accel, gain, max_speed, cap
-            )
-            if not exact:
-                guarded, changed, _ = _zone_guard(
-                    p, v, brake, brake, all_centres, all_radii, all_zones, dt, max_accel, gain,
-                    max_speed,
-                )  # fmt: skip
+            guarded, changed = _zone_guard_exact(
+                p, v, brake, brake, centres, radii, zones, all_centres, all_radii, all_zones, dt,
+                max_accel, gain, max_speed, cap,
+            )  # fmt: skip
             return guarded, 0, changed
     guarded, replaced = _guarded(p, v, accel, brake, centres, radii, dt, max_accel, gain,
                                  max_speed)  # fmt: skip
     changed = 0
     if mode == _TRACK_CAREFULLY and not replaced:
-        tracked = guarded
-        guarded, changed, exact = _zone_guard(
-            p, v, tracked, brake, centres, radii, zones, dt, max_accel, gain, max_speed, cap
-        )
-        if not exact:
-            guarded, changed, _ = _zone_guard(
-                p, v, tracked, brake, all_centres, all_radii, all_zones, dt, max_accel, gain,
-                max_speed,
-            )  # fmt: skip
+        guarded, changed = _zone_guard_exact(
+            p, v, guarded, brake, centres, radii, zones, all_centres, all_radii, all_zones, dt,
+            max_accel, gain, max_speed, cap,
+        )  # fmt: skip
     return guarded, replaced, changed
+
+
+@numba.njit(cache=True)
+def _zone_guard_exact(p, v, preferred, brake, centres, radii, zones, all_centres, all_radii,
+                      all_zones, dt, max_accel, gain, max_speed, cap):  # fmt: skip
+    """``_zone_guard`` over the nearby spheres, made again over all where they do not decide it.
+
+    See ``_guard_near``. Returns (the command, 1 if it changed ``preferred`` else 0).
+    """
+    guarded, changed, exact = _zone_guard(
+        p, v, preferred, brake, centres, radii, zones, dt, max_accel, gain, max_speed, cap
+    )
+    if not exact:
+        guarded, changed, _ = _zone_guard(
+            p, v, preferred, brake, all_centres, all_radii, all_zones, dt, max_accel, gain,
+            max_speed,
+        )  # fmt: skip
+    return guarded, changed
 
 
 @numba.njit(cache=True)
