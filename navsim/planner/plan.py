@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 from dataclasses import dataclass
@@ -10,10 +9,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from navsim.geometry import segment_clearance, segment_clearance_among, segment_deepening_among
+from navsim.geometry import segment_deepening_among
 from navsim.planner.grid import Occupancy, VoxelGrid
 from navsim.planner.search import PlanResult, astar, escape, plan_through
-from navsim.planner.shorten import shorten_path
+from navsim.planner.shorten import blocked_lead, shorten_path
 from navsim.spatial import near_point
 
 
@@ -99,8 +98,7 @@ def plan_path(
         result = astar(blocked, own, goal_cells, cell_m=grid.cell_m, max_expansions=max_expansions)
     else:
         result, reaches_goal = _way_out(
-            occupancy, position, centres_m, goal_cells, escape_weight, max_expansions,
-            tracking_allowance_m,
+            occupancy, position, goal_cells, escape_weight, max_expansions, tracking_allowance_m,
         )  # fmt: skip
     if result is None:
         return None
@@ -114,17 +112,8 @@ def plan_path(
     )
     escape_segments = 0
     if inside:
-        index, centres = occupancy.index, occupancy.index.centres_m
-        while escape_segments < len(waypoints) - 1:
-            a, b = waypoints[escape_segments], waypoints[escape_segments + 1]
-            if index.whole:
-                clearance = segment_clearance(a, b, centres, blocking)
-            else:
-                near = index.near_segment(a, b, reach)
-                clearance = segment_clearance_among(a, b, centres, blocking, near)
-            if clearance >= 0.0:
-                break
-            escape_segments += 1
+        escape_segments = blocked_lead(waypoints, centres_m, blocking, index=occupancy.index,
+                                       reach_m=reach, box_m=occupancy.box_m)  # fmt: skip
     return Plan(
         waypoints_m=waypoints, grid=result, escape_segments=escape_segments,
         reaches_goal=reaches_goal,
@@ -134,7 +123,6 @@ def plan_path(
 def _way_out(
     occupancy: Occupancy,
     position: np.ndarray,
-    centres_m: np.ndarray,
     goal_cells: np.ndarray,
     escape_weight: float,
     max_expansions: int | None,
@@ -150,42 +138,44 @@ def _way_out(
     blocked = occupancy.counts
     cores, body = occupancy.ways_out()
     zones = occupancy.blocking_radii - grid.margin_m
-    near = occupancy.index.near_point(position, max(occupancy.max_blocking_radius_m, 0.0))
+    near = occupancy.index.near_point(position, occupancy.max_blocking_radius_m)
     with np.errstate(invalid="ignore"):
         inside = np.linalg.norm(occupancy.index.centres_m[near] - position, axis=1) < zones[near]
     holding = near[inside]
     keep_reach = occupancy.max_blocking_radius_m - grid.margin_m + allowance_m
-    tiers = [((cores, body), zones + allowance_m)]
-    if holding.size:
-        others = zones + allowance_m
-        others[holding] = np.nan
-        tiers.append((None, others))
-    starts = []
-    for avoid, keep in tiers:
-        with contextlib.ExitStack() as stack:
-            if avoid is None:
-                avoid = (stack.enter_context(occupancy.cores_removed(holding)), body)
-            sources, costs = _first_cells(occupancy, position, avoid, keep, keep_reach)
-            starts.append((sources, costs))
-            if len(sources):
-                result = plan_through(
-                    blocked, sources, costs, goal_cells, cell_m=grid.cell_m, avoid=avoid,
-                    escape_weight=escape_weight, max_expansions=max_expansions,
-                )  # fmt: skip
-                if result is not None:
-                    return result, True
+    keep = zones + allowance_m
+
+    def way_on(avoid, sources, costs):
+        if not len(sources):
+            return None
+        return plan_through(
+            blocked, sources, costs, goal_cells, cell_m=grid.cell_m, avoid=avoid,
+            escape_weight=escape_weight, max_expansions=max_expansions,
+        )  # fmt: skip
+
+    result = way_on((cores, body), *_first_cells(occupancy, position, (cores, body), keep,
+                                                 keep_reach))  # fmt: skip
+    if result is not None:
+        return result, True
     if not holding.size:
         return None, False  # outside every zone and walled in by them: nothing worth flying
-    # no way on: leave the zones it is in and hover outside, if that enters no other zone
-    sources, costs = starts[-1]
-    if len(sources):
-        with occupancy.cores_removed(holding) as without:
+    # inside believed zones: it may cross those, and only those, on its way out
+    others = keep.copy()
+    others[holding] = np.nan
+    with occupancy.cores_removed(holding) as without:
+        avoid = (without, body)
+        sources, costs = _first_cells(occupancy, position, avoid, others, keep_reach)
+        result = way_on(avoid, sources, costs)
+        if result is not None:
+            return result, True
+        if len(sources):
+            # no way on: leave the zones it is in and hover outside, if that enters no other zone
             lead = escape(
-                blocked, sources, costs, cell_m=grid.cell_m, avoid=(without, body),
+                blocked, sources, costs, cell_m=grid.cell_m, avoid=avoid,
                 max_expansions=max_expansions,
             )  # fmt: skip
-        if lead is not None:
-            return lead, False
+            if lead is not None:
+                return lead, False
     # walled in by other zones too: cross them to the nearest free cell, if it leads on
     sources, costs = _first_cells(occupancy, position, (body, body), None, 0.0)
     if not len(sources):

@@ -15,10 +15,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from navsim.geometry import segment_clearance, segment_clearance_among, segment_deepening
+from navsim.geometry import segment_clearance, segment_clearance_among
 from navsim.spatial import SphereIndex, near_segment
 
-__all__ = ["segment_clearance", "segment_deepening", "shorten_path"]
+__all__ = ["blocked_lead", "segment_clearance", "shorten_path"]
 
 
 @numba.njit(cache=True)
@@ -61,6 +61,14 @@ def _clearance_near(a, b, centres, radii, index, reach, box):
 
 
 @numba.njit(cache=True)
+def _clearance(a, b, centres, radii, index, reach, box):
+    """``segment_clearance`` (exact in sign), from the nearby spheres where ``reach`` >= 0."""
+    if reach >= 0.0:
+        return _clearance_near(a, b, centres, radii, index, reach, box)
+    return segment_clearance(a, b, centres, radii)
+
+
+@numba.njit(cache=True)
 def _shorten(points, centres, radii, index, reach, box):
     n = points.shape[0]
     keep = np.zeros(n, dtype=np.bool_)
@@ -70,16 +78,23 @@ def _shorten(points, centres, radii, index, reach, box):
     while i < n - 1:
         j = i + 1
         while j + 1 < n:
-            if reach >= 0.0:
-                clear = _clearance_near(points[i], points[j + 1], centres, radii, index, reach, box)
-            else:
-                clear = segment_clearance(points[i], points[j + 1], centres, radii)
+            clear = _clearance(points[i], points[j + 1], centres, radii, index, reach, box)
             if clear < 0.0:
                 break
             j += 1
         keep[j] = True
         i = j
     return keep
+
+
+@numba.njit(cache=True)
+def _blocked_lead(points, centres, radii, index, reach, box):
+    n = 0
+    while n < points.shape[0] - 1:
+        if _clearance(points[n], points[n + 1], centres, radii, index, reach, box) >= 0.0:
+            break
+        n += 1
+    return n
 
 
 _NO_INDEX = (np.zeros(2, np.int64), np.zeros(0, np.int64), np.ones(3, np.int64), 1.0,
@@ -118,13 +133,36 @@ def shorten_path(
     points = np.ascontiguousarray(points_m, dtype=np.float64)
     if len(points) <= 2:
         return points.copy()
+    return points[_shorten(points, *_spheres(centres_m, blocking_radius_m, index, reach_m, box_m))]
+
+
+def blocked_lead(
+    points_m: np.ndarray,
+    centres_m: np.ndarray,
+    blocking_radius_m: np.ndarray,
+    *,
+    index: SphereIndex | None = None,
+    reach_m: float | None = None,
+    box_m: np.ndarray | None = None,
+) -> int:
+    """How many segments at the start of the chain pass inside a blocking sphere.
+
+    The count of leading segments of ``points_m`` whose clearance (``segment_clearance``)
+    against the blocking spheres is negative, up to the first that keeps them all. Arguments
+    as for ``shorten_path``.
+    """
+    points = np.ascontiguousarray(points_m, dtype=np.float64)
+    return int(_blocked_lead(points, *_spheres(centres_m, blocking_radius_m, index, reach_m,
+                                               box_m)))  # fmt: skip
+
+
+def _spheres(centres_m, blocking_radius_m, index, reach_m, box_m) -> tuple:
+    """The kernels' sphere arguments: centres, radii, index arrays, reach (-1: test all), box."""
     use_index = index is not None and reach_m is not None and not index.whole
-    keep = _shorten(
-        points,
+    return (
         np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3),
         np.ascontiguousarray(blocking_radius_m, dtype=np.float64),
         index.arrays if use_index else _NO_INDEX,
         float(reach_m) if use_index else -1.0,
         _UNBOUNDED if box_m is None else np.asarray(box_m, dtype=np.float64),
     )
-    return points[keep]
