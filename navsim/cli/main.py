@@ -76,13 +76,13 @@ def _add_allow_large(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def check_work(command: str, scenario, objects, models, *, workers: int, allow: bool) -> None:
+def check_work(command: str, scenario, objects, *, workers: int, allow: bool) -> None:
     """Refuse, in one line, work too large to start (``navsim.study.budget``) unless ``allow``."""
     if allow:
         return
     from navsim.study.budget import work_problem
 
-    problem = work_problem(scenario, objects, models, workers=workers)
+    problem = work_problem(scenario, objects, workers=workers)
     if problem is not None:
         raise UsageError(f"navsim {command}: {problem}")
 
@@ -117,7 +117,7 @@ def _run(args: argparse.Namespace) -> int:
     problem = range_coverage_problem(agent.model, sensor.range_m)
     if problem is not None:
         raise UsageError(f"navsim run: --agent: {problem}")
-    check_work("run", scenario, [args.objects], [agent.model], workers=1, allow=args.allow_large)
+    check_work("run", scenario, [args.objects], workers=1, allow=args.allow_large)
     checker, world = None, None
     if args.check_plans:
         from navsim.planner.check import EpisodePlanChecker, OmplMissingError
@@ -273,10 +273,7 @@ def _sweep(args: argparse.Namespace) -> int:
         raise UsageError(f"navsim sweep: {exc}") from None
     episodes = len(grid(spec))
     workers = 1 if args.backend == "dask" else worker_count(args.jobs, episodes)
-    models = [spec.agents[a].model for a in spec.run_agents]
-    check_work(
-        "sweep", spec.scenario, spec.objects, models, workers=workers, allow=args.allow_large
-    )
+    check_work("sweep", spec.scenario, spec.objects, workers=workers, allow=args.allow_large)
     print(
         f"navsim sweep: {spec.scenario.name} ({spec.path}): {len(spec.run_agents)} agents x "
         f"N {list(spec.objects)} x {spec.seeds} seeds = {episodes} episodes -> {out}",

@@ -84,6 +84,11 @@ def lazy_zeros(shape: tuple[int, ...] | int, dtype: np.dtype | type) -> np.ndarr
     return np.frombuffer(memory, dtype=dtype, count=count).reshape(shape)
 
 
+def count_dtype(n_objects: int) -> np.dtype:
+    """The dtype of a count grid over ``n_objects`` objects: uint16, uint32 from 65,535 on."""
+    return np.dtype(np.uint16 if n_objects < np.iinfo(np.uint16).max else np.uint32)
+
+
 class Occupancy:
     """Blocked cells of a grid under a set of inflated spheres that change one at a time.
 
@@ -105,7 +110,7 @@ class Occupancy:
         self.grid = grid
         self._centres = np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3)
         n = len(self._centres)
-        self._dtype = np.uint16 if n < np.iinfo(np.uint16).max else np.uint32
+        self._dtype = count_dtype(n)
         self._counts = lazy_zeros(grid.shape, self._dtype)
         self._core_counts: np.ndarray | None = None
         self._body_counts: np.ndarray | None = None
@@ -116,7 +121,11 @@ class Occupancy:
         # a box holding every blocking sphere ever set (it never shrinks)
         self.box_m = np.array([[np.inf] * 3, [-np.inf] * 3])
         self._index = index
-        self.ways_out_made = False
+
+    @property
+    def ways_out_made(self) -> bool:
+        """The grids of ``ways_out`` exist (made the first time a way out is needed)."""
+        return self._core_counts is not None
 
     @property
     def index(self) -> SphereIndex:
@@ -150,7 +159,6 @@ class Occupancy:
                 self._add(self._core_counts, i, self._blocking_radius[i] - half, +1)
             for i in np.flatnonzero(~np.isnan(self._body_radius)):
                 self._add(self._body_counts, i, self._body_reach(self._body_radius[i]), +1)
-            self.ways_out_made = True
         return self._core_counts, self._body_counts
 
     @property

@@ -23,12 +23,11 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from navsim.config import Scenario
-from navsim.perception.model import PerceptionModel
-from navsim.planner.grid import VoxelGrid
+from navsim.planner.grid import VoxelGrid, count_dtype
 
 COUNT_BYTES = 2
 """Bytes of one cell of a count grid (uint16; uint32 from 65,535 objects on)."""
@@ -81,17 +80,15 @@ class EpisodeEstimate:
         return math.prod(self.grid_shape)
 
 
-def estimate_episode(
-    scenario: Scenario, n_objects: int, models: Iterable[PerceptionModel]
-) -> EpisodeEstimate:
-    """Estimate what an episode at N = ``n_objects`` allocates (``models``: the agents flown).
+def estimate_episode(scenario: Scenario, n_objects: int) -> EpisodeEstimate:
+    """Estimate what an episode at N = ``n_objects`` allocates, whatever the agent.
 
-    The models do not change the estimate (a belief's cost is in the grids already counted);
-    they are taken so that a caller need not know that.
+    An agent's belief costs what the grids already counted cost, so the estimate holds for
+    every perception model.
     """
-    del models
     grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
-    per_cell = PLANNER_BYTES_PER_CELL + (3 * 2 if n_objects >= 65_535 else 0)
+    wider = count_dtype(n_objects).itemsize - COUNT_BYTES  # uint32 counts from 65,535 on
+    per_cell = PLANNER_BYTES_PER_CELL + 3 * wider
     total = per_cell * math.prod(grid.shape) + OBJECT_BYTES * n_objects
     return EpisodeEstimate(grid.shape, n_objects, total)
 
@@ -120,7 +117,6 @@ def gib(n_bytes: float) -> str:
 def work_problem(
     scenario: Scenario,
     objects: Sequence[int],
-    models: Iterable[PerceptionModel],
     *,
     workers: int = 1,
     available_bytes: int | None = None,
@@ -130,7 +126,6 @@ def work_problem(
     Args:
         scenario: the simulation parameters.
         objects: the N values to run.
-        models: the perception models of the agents to run.
         workers: episodes that will run at the same time.
         available_bytes: memory available (default: ``available_memory_bytes()``; the memory
             check is skipped where that is unknown).
@@ -139,8 +134,7 @@ def work_problem(
         e.g. ``"the planner grid is 4000 x 4000 x 12 = 192,000,000 cells ..."``, ending in how
         to go on anyway (``--allow-large``).
     """
-    models = list(models)
-    largest = estimate_episode(scenario, max(objects), models)
+    largest = estimate_episode(scenario, max(objects))
     shape = " x ".join(str(n) for n in largest.grid_shape)
     anyway = "--allow-large starts it anyway"
     if largest.cells > MAX_CELLS:

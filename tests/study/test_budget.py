@@ -11,13 +11,9 @@ import numpy as np
 import pytest
 
 import navsim.study.budget as budget
-from navsim.agents import resolve_agent
 from navsim.cli.main import main
 from navsim.config import Scenario, WorldConfig
 from navsim.study.budget import estimate_episode, gib, work_problem
-
-ORACLE = resolve_agent("oracle")
-MODELS = [resolve_agent(n).model for n in ("oracle", "binary-t025", "yolov8-aot-m1")]
 
 
 def test_the_per_cell_bytes_are_the_planner_arrays_an_episode_makes():
@@ -70,7 +66,7 @@ print(json.dumps({"peak": status("VmHWM") - before, "kept": status("VmRSS") - be
 def test_an_episode_whose_searches_visit_every_cell_stays_under_the_estimate():
     # a volume 64 times the paper's: 161 x 159 x 47 cells, 53 MB per search workspace
     scenario = Scenario(world=WorldConfig(size_m=(322.0, 318.0, 94.0)))
-    estimate = estimate_episode(scenario, 60, [ORACLE.model])
+    estimate = estimate_episode(scenario, 60)
     assert estimate.grid_shape == (161, 159, 47) and estimate.cells == 161 * 159 * 47
     done = subprocess.run([sys.executable, "-c", RESIDENT], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
@@ -84,15 +80,15 @@ def test_an_episode_whose_searches_visit_every_cell_stays_under_the_estimate():
 
 
 def test_the_paper_scenario_fits_and_its_estimate_is_small():
-    estimate = estimate_episode(Scenario(), 240, MODELS)
+    estimate = estimate_episode(Scenario(), 240)
     assert estimate.cells == 40 * 40 * 12
     assert estimate.bytes < 5 * 2**20
-    assert work_problem(Scenario(), [15, 240], MODELS, workers=2, available_bytes=2**31) is None
+    assert work_problem(Scenario(), [15, 240], workers=2, available_bytes=2**31) is None
 
 
 def test_a_kilometre_volume_is_refused_with_its_size():
     huge = Scenario(world=WorldConfig(size_m=(8000.0, 8000.0, 24.0)))
-    problem = work_problem(huge, [60], MODELS)
+    problem = work_problem(huge, [60])
     cells = 4000 * 4000 * 12
     assert problem.startswith(f"the planner grid is 4000 x 4000 x 12 = {cells:,} cells ")
     assert f"an episode needs about {gib(budget.PLANNER_BYTES_PER_CELL * cells)}" in problem
@@ -100,15 +96,15 @@ def test_a_kilometre_volume_is_refused_with_its_size():
 
 
 def test_a_million_objects_are_refused():
-    problem = work_problem(Scenario(), [15, 1_000_000], MODELS)
+    problem = work_problem(Scenario(), [15, 1_000_000])
     assert problem.startswith("N = 1,000,000 objects is more than the 100,000 checked")
 
 
 def test_more_workers_than_the_memory_holds_are_refused():
-    per_worker = budget.PROCESS_BYTES + estimate_episode(Scenario(), 60, MODELS).bytes
+    per_worker = budget.PROCESS_BYTES + estimate_episode(Scenario(), 60).bytes
     fits = math.floor(4 * 2**30 / per_worker)
-    assert work_problem(Scenario(), [60], MODELS, workers=fits, available_bytes=4 * 2**30) is None
-    problem = work_problem(Scenario(), [60], MODELS, workers=fits + 1, available_bytes=4 * 2**30)
+    assert work_problem(Scenario(), [60], workers=fits, available_bytes=4 * 2**30) is None
+    problem = work_problem(Scenario(), [60], workers=fits + 1, available_bytes=4 * 2**30)
     assert problem.startswith(f"{fits + 1} workers need about ")
     assert "4.0 GiB is available: fewer --jobs" in problem
 
