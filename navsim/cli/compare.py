@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from navsim.cli.argtypes import UsageError, int_list
 from navsim.study.compare import DEFAULT_METRIC, METRICS, against_first, compare, format_comparison
@@ -48,10 +47,12 @@ def add_parser(subparsers) -> None:
 def _compare(args: argparse.Namespace) -> int:
     from navsim.study.compare import json_rows
     from navsim.study.results import read_sweep
-    from navsim.study.store import DB_NAME
+    from navsim.study.store import StoreMismatch, check_results_folder
 
-    if not (Path(args.out) / DB_NAME).exists():
-        raise UsageError(f"navsim compare: {args.out}: no {DB_NAME} here (not a sweep folder)")
+    try:
+        check_results_folder(args.out)
+    except StoreMismatch as exc:
+        raise UsageError(f"navsim compare: {exc}") from None
     data = read_sweep(args.out)
     stored = (data.agents or sorted(set(data.episodes["agent"]))) if len(data.episodes) else []
     pairs = _pairs(args, stored, data.baseline)

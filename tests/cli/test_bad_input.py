@@ -89,6 +89,8 @@ CASES = {
     "report-corrupt-store": (["report", "{tmp}/corrupt"], "not a navsim results store"),
     "report-empty-database": (["report", "{tmp}/empty"], "not a navsim results store"),
     "plot-corrupt-store": (["plot", "{tmp}/corrupt"], "not a navsim results store"),
+    "compare-corrupt-store": (["compare", "{tmp}/corrupt"], "not a navsim results store"),
+    "compare-empty-database": (["compare", "{tmp}/empty"], "not a navsim results store"),
     "plot-out-dir-is-a-file": (
         ["plot", "{store}", "--out-dir", "{tmp}/afile"],
         "--out-dir: {tmp}/afile is a file",
