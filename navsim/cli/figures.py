@@ -133,7 +133,8 @@ def _plot(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(f"navsim plot: --objects-range: {exc}") from None
     agents = [a for a in args.agents.split(",") if a] if args.agents else None
-    stored = list(read_sweep(args.out).summary.get("agent", []))
+    data = read_sweep(args.out)
+    stored = list(data.summary.get("agent", []))
     unknown = [a for a in agents or () if a not in stored]
     if unknown:
         raise UsageError(
@@ -149,15 +150,19 @@ def _plot(args: argparse.Namespace) -> int:
     if args.out_dir is not None:
         check_output(check_output_folder, "navsim plot: --out-dir", args.out_dir)
     written = write_sweep_figures(
-        args.out, agents=agents, objects_range=objects_range, out_dir=args.out_dir
+        args.out, agents=agents, objects_range=objects_range, out_dir=args.out_dir, data=data
     )
     if not args.no_html:
         from navsim.figures.html import write_html_report
 
         written.append(
             write_html_report(
-                args.out, agents=agents, objects_range=objects_range, folder=args.out_dir
-            )
+                args.out,
+                agents=agents,
+                objects_range=objects_range,
+                folder=args.out_dir,
+                data=data,
+            )  # fmt: skip
         )
     for path in written:
         print(path)

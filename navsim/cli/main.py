@@ -23,6 +23,8 @@ from navsim.cli.argtypes import (
 )
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from navsim.study.results import SweepData
 
 
@@ -474,10 +476,11 @@ def _write_report(out: str, *, figures: bool = True) -> int:
         print(format_summary(data.summary))
         print("\nWhy missions ended and why they were unsafe (rates over all worlds):")
         print(format_causes(data.summary))
-    written.append(_write_comparisons(out, data))
+    comparisons = _write_comparisons(out, data)
+    written.append("comparison.csv")
     if figures and not data.summary.empty:
-        write_sweep_figures(out)
-        write_html_report(out)
+        write_sweep_figures(out, data=data)
+        write_html_report(out, data=data, comparisons=comparisons)
         written += ["figures/", "report.html"]
     errors = int((data.episodes["status"] != "ok").sum()) if len(data.episodes) else 0
     print(
@@ -487,8 +490,8 @@ def _write_report(out: str, *, figures: bool = True) -> int:
     return 0
 
 
-def _write_comparisons(out: str, data: SweepData) -> str:
-    """Write OUT/comparison.csv and print its safe-mission tables; returns the file's name.
+def _write_comparisons(out: str, data: SweepData) -> pd.DataFrame:
+    """Write OUT/comparison.csv and print its safe-mission tables; returns the table.
 
     The comparisons are every agent against the baseline and the ``compare_to`` agents, and the
     ``compare_pairs``, for every metric (``navsim.study.compare.sweep_data_comparisons``).
@@ -504,7 +507,7 @@ def _write_comparisons(out: str, data: SweepData) -> str:
     if not table.empty:
         print()
         print(format_sweep_comparisons(table))
-    return "comparison.csv"
+    return table
 
 
 def format_result(record: dict) -> str:

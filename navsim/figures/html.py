@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 
 from navsim.figures.sweep import PLANE_RANGE, PNG_DPI, UPPER_BOUND, sweep_figures
 from navsim.study.compare import FAMILY_ALPHA, families, format_p, sweep_data_comparisons
-from navsim.study.results import read_sweep
+from navsim.study.results import SweepData, read_sweep
 
 REPORT_NAME = "report.html"
 
@@ -253,14 +253,19 @@ def build_html_report(
     *,
     agents: Sequence[str] | None = None,
     objects_range: tuple[int, int] = PLANE_RANGE,
+    data: SweepData | None = None,
+    comparisons: pd.DataFrame | None = None,
 ) -> str:
     """The report page of a sweep folder as one HTML string (figures drawn in memory).
+
+    ``data`` (the folder's ``read_sweep``) and ``comparisons`` (its ``sweep_data_comparisons``)
+    are read or computed here unless the caller has them already.
 
     Raises:
         FileNotFoundError: where the folder holds no results store.
         ValueError: for an agent the results do not hold.
     """
-    data = read_sweep(out_folder)
+    data = read_sweep(out_folder) if data is None else data
     manifest = data.manifest
     text = manifest.get("scenario_text", "")
     name = manifest.get("scenario_name") or Path(out_folder).name
@@ -278,7 +283,8 @@ def build_html_report(
         objects_range=objects_range,
         upper_bound=UPPER_BOUND,
     )
-    comparisons = sweep_data_comparisons(data)
+    if comparisons is None:
+        comparisons = sweep_data_comparisons(data)
     if agents is not None and not comparisons.empty:
         comparisons = comparisons[comparisons["agent_b"].isin(agents)]
     lo, hi = objects_range
@@ -321,6 +327,8 @@ def write_html_report(
     agents: Sequence[str] | None = None,
     objects_range: tuple[int, int] = PLANE_RANGE,
     folder: str | Path | None = None,
+    data: SweepData | None = None,
+    comparisons: pd.DataFrame | None = None,
 ) -> Path:
     """Write the report page (see ``build_html_report``) and return its path.
 
@@ -330,8 +338,11 @@ def write_html_report(
         objects_range: inclusive N range of the safety/efficiency plane.
         folder: where ``report.html`` goes (default: ``out_folder``, the sweep's own report; a
             report of a subset belongs next to that subset's figures instead).
+        data: the folder's ``read_sweep``, where the caller has read it already.
+        comparisons: its ``sweep_data_comparisons``, likewise.
     """
-    page = build_html_report(out_folder, agents=agents, objects_range=objects_range)
+    page = build_html_report(out_folder, agents=agents, objects_range=objects_range, data=data,
+                             comparisons=comparisons)  # fmt: skip
     path = Path(out_folder if folder is None else folder) / REPORT_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{REPORT_NAME}.tmp")

@@ -33,7 +33,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from navsim.study.results import read_sweep
+from navsim.study.results import SweepData, read_sweep
 
 PLANE_RANGE = (30, 90)
 """Paper: the safety/efficiency plane covers the N = 30..90 density sub-range."""
@@ -685,6 +685,7 @@ def write_sweep_figures(
     agents: Sequence[str] | None = None,
     objects_range: tuple[int, int] = PLANE_RANGE,
     out_dir: str | Path | None = None,
+    data: SweepData | None = None,
 ) -> list[Path]:
     """Draw every sweep figure of a results folder and save each as PNG and SVG.
 
@@ -693,6 +694,7 @@ def write_sweep_figures(
         agents: agents to show (default: all stored, in the scenario's order).
         objects_range: inclusive N range of the safety/efficiency plane.
         out_dir: where the files go (default: OUT/figures).
+        data: the folder's ``read_sweep``, where the caller has read it already.
 
     Returns:
         The files written: ``safety_efficiency``, ``safe_mission`` and ``metrics``, .png and
@@ -702,7 +704,7 @@ def write_sweep_figures(
         FileNotFoundError: where the folder holds no results store.
         ValueError: for an agent the results do not hold.
     """
-    data = read_sweep(out_folder)
+    data = read_sweep(out_folder) if data is None else data
     target = Path(out_dir) if out_dir is not None else Path(out_folder) / FIGURES_DIR
     figures = sweep_figures(
         data.summary,
