@@ -52,6 +52,9 @@ def _record_columns() -> list[tuple[str, str]]:
 
 
 RECORD_COLUMNS = _record_columns()
+_BOOL_COLUMNS = frozenset(
+    name for name, hint in typing.get_type_hints(EpisodeResult).items() if hint is bool
+)
 EXTRA_COLUMNS = [
     ("status", "TEXT"),
     ("error", "TEXT"),
@@ -257,8 +260,8 @@ class ResultStore:
         self.path = self.folder / DB_NAME
         if scenario_hash is None and not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no results store here")
-        version = code_version() if version is None else version
         if scenario_hash is not None:
+            version = code_version() if version is None else version
             check_folder(self.folder, scenario_hash, version=version, recompute=recompute)
         self.folder.mkdir(parents=True, exist_ok=True)
         self._db = sqlite3.connect(self.path)
@@ -328,8 +331,8 @@ class ResultStore:
     def episodes(self) -> pd.DataFrame:
         """Every stored row, sorted by (agent, N, seed); booleans as bool."""
         frame = pd.read_sql_query("SELECT * FROM episodes", self._db)
-        for name, kind in RECORD_COLUMNS:
-            if kind == "INTEGER" and name in _bool_columns():
+        for name, _ in RECORD_COLUMNS:
+            if name in _BOOL_COLUMNS:
                 frame[name] = frame[name].astype("boolean")
         return frame.sort_values(["agent", "n_objects", "seed"], kind="stable").reset_index(
             drop=True
@@ -339,7 +342,3 @@ class ResultStore:
         """Close the connection."""
         self._db.close()
 
-
-def _bool_columns() -> set[str]:
-    hints = typing.get_type_hints(EpisodeResult)
-    return {name for name, hint in hints.items() if hint is bool}
