@@ -326,7 +326,8 @@ def _execute(
             yield run_cell(*arguments(c))
         return
     with WorkerPool(run_cell, worker_count(jobs, len(todo)), timeout_s=episode_timeout_s) as pool:
-        for cell, row in pool.map_unordered((c, arguments(c)) for c in todo):
+        tasks = ((c, arguments(c)) for c in todo)
+        for cell, row in pool.map_unordered(tasks, group=lambda c: (c.n_objects, c.seed)):
             if isinstance(row, Lost):
                 row = lost_row(scenario_hash, spec.agents[cell.agent], cell, row)
             yield row

@@ -26,7 +26,7 @@ import os
 import signal
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable, Hashable, Iterable, Iterator
 from dataclasses import dataclass
 from multiprocessing import connection
@@ -120,6 +120,7 @@ class _Worker:
         self.ready = False
         self.task: Hashable | None = None
         self.started: float | None = None
+        self.group: Hashable | None = None  # the group of the last task it was given
 
     def give(self, key: Hashable, arguments: tuple) -> None:
         self.conn.send(arguments)
@@ -167,6 +168,26 @@ _PENDING = object()
 
 _spare: list[_Worker] = []
 """Idle workers of closed pools, for the next pool."""
+
+
+def _next_task(queue: deque, worker: _Worker, workers: list[_Worker], group, left: Counter):
+    """Take the task ``worker`` should run next off ``queue`` (see ``map_unordered``).
+
+    ``left`` counts the tasks of each group still queued.
+    """
+    if group is None:
+        return queue.popleft()
+    chosen = None
+    if left[worker.group]:
+        chosen = next(k for k, (key, _) in enumerate(queue) if group(key) == worker.group)
+    else:
+        others = {w.group for w in workers if w is not worker and w.task is not None}
+        chosen = next((k for k, (key, _) in enumerate(queue) if group(key) not in others), 0)
+    task = queue[chosen]
+    del queue[chosen]
+    worker.group = group(task[0])
+    left[worker.group] -= 1
+    return task
 
 
 def _take_worker(function: Callable) -> _Worker:
@@ -225,20 +246,26 @@ class WorkerPool:
                 worker.stop()
 
     def map_unordered(
-        self, tasks: Iterable[tuple[Hashable, tuple]]
+        self,
+        tasks: Iterable[tuple[Hashable, tuple]],
+        group: Callable[[Hashable], Hashable] | None = None,
     ) -> Iterator[tuple[Hashable, object]]:
         """Run ``function(*arguments)`` for every ``(key, arguments)``; yield ``(key, result)``.
 
         Results come in completion order. A task whose worker died or passed the time limit
-        yields ``(key, Lost(...))``; its worker is replaced and the rest go on.
+        yields ``(key, Lost(...))``; its worker is replaced and the rest go on. With ``group``
+        (key -> group), an idle worker takes the next task of the group it last worked on,
+        else the next one of a group no other worker is on, else the next one: the tasks of a
+        group (a sweep's agents at one world) mostly share one worker and what it caches.
         """
         queue = deque(tasks)
+        left = Counter(group(key) for key, _ in queue) if group is not None else Counter()
         while queue or any(w.task is not None for w in self._workers):
             while queue and len(self._workers) < self._n_workers:
                 self._workers.append(_take_worker(self._function))
             for worker in list(self._workers):
                 if worker.task is None and queue:
-                    key, arguments = queue.popleft()
+                    key, arguments = _next_task(queue, worker, self._workers, group, left)
                     try:
                         worker.give(key, arguments)
                     except OSError:  # it died while idle: the task never reached it
