@@ -166,6 +166,8 @@ class PlannerConfig:
     speed_gain: float = 1.0  # default: fraction of the velocity error removed per step
     escape_weight: float = 2.0  # default: cost factor of steps through blocked cells
     body_allowance_m: float = 0.25  # default: tracking room kept beyond the drone's radius
+    fine_cells_m: tuple[float, ...] = (1.0, 0.5)  # default: lattices tried in turn where the
+    # cell_m one finds no path (they keep the believed zones exactly); () for none
 
     def __post_init__(self) -> None:
         for name in ("cell_m", "lookahead_m", "corner_speed_mps"):
@@ -180,6 +182,12 @@ class PlannerConfig:
         if not 0 <= self.body_allowance_m < math.inf:
             raise ValueError(
                 f"planner.body_allowance_m must be >= 0 and finite, got {self.body_allowance_m}"
+            )
+        cells = (self.cell_m, *self.fine_cells_m)
+        if not all(0 < b < a for a, b in zip(cells[:-1], cells[1:])):
+            raise ValueError(
+                f"planner.fine_cells_m must be decreasing cell edges below planner.cell_m = "
+                f"{self.cell_m}, got {list(self.fine_cells_m)}"
             )
 
     @property
@@ -206,6 +214,9 @@ class ScoringConfig:
     zone_ood_m: float = 12.0  # paper: standoff from an unknown obstacle's surface
     time_limit_s: float = 120.0  # default
     zone_to: str = "centre"  # default: standoffs end at the drone's centre, or "surface"
+    feasibility_margin_m: float = 0.5  # default: a feasible world's witness keeps this outside
+    no_progress_s: float = 60.0  # default: within no_progress_m of where it was this long ago:
+    no_progress_m: float = 0.5  # default: ... the episode ends stuck (no_progress)
 
     def zone(self, true_class: str) -> float | None:
         """Standoff from the object's surface in metres, or None where there is no zone (bg)."""
@@ -227,6 +238,15 @@ class ScoringConfig:
         if not 0 < self.time_limit_s < math.inf:
             raise ValueError(
                 f"scoring.time_limit_s must be positive and finite, got {self.time_limit_s}"
+            )
+        for name in ("feasibility_margin_m", "no_progress_m"):
+            if not 0 <= getattr(self, name) < math.inf:
+                raise ValueError(
+                    f"scoring.{name} must be >= 0 and finite, got {getattr(self, name)}"
+                )
+        if not 0 < self.no_progress_s < math.inf:
+            raise ValueError(
+                f"scoring.no_progress_s must be positive and finite, got {self.no_progress_s}"
             )
 
 

@@ -94,17 +94,23 @@ class PathTracker:
         self._waypoints = np.zeros((0, 3))
         self._segment = 0
         self._careful = 0
+        self._guard_zones = False
         self.guard_brakes = 0
         self.zone_brakes = 0
         self.last_careful = False
 
-    def set_path(self, waypoints_m: np.ndarray, *, careful_segments: int = 0) -> None:
+    def set_path(
+        self, waypoints_m: np.ndarray, *, careful_segments: int = 0, guard_zones: bool = False
+    ) -> None:
         """Start tracking a new chain (at least two waypoints, ending at the goal).
 
         The first ``careful_segments`` segments (a way out of a blocked region, which may pass
         close to a believed zone) are flown at no more than the corner speed with a short
-        lookahead, so the drone follows them closely.
+        lookahead, so the drone follows them closely. With ``guard_zones`` (a chain that keeps
+        the believed zones with little room to spare), the zone guard of the careful segments
+        watches every segment, flown at the usual speed.
         """
+        self._guard_zones = bool(guard_zones)
         self._careful = int(careful_segments)
         self._waypoints = np.asarray(waypoints_m, dtype=float)
         self._lengths = np.linalg.norm(np.diff(self._waypoints, axis=0), axis=1)
@@ -184,7 +190,8 @@ class PathTracker:
             return accel
         v = np.asarray(velocity_mps, dtype=np.float64)
         brake = clip_norm(-self.gain * v / self.dt_s, self.max_accel)
-        mode = _TRACK_CAREFULLY if careful and zones_m is not None else _TRACK
+        guarded_zones = careful or self._guard_zones
+        mode = _TRACK_CAREFULLY if guarded_zones and zones_m is not None else _TRACK
         guarded, replaced, changed = self._guard(position_m, v, accel, brake, bodies, zones_m,
                                                  max_radius_m, mode)  # fmt: skip
         self.guard_brakes += replaced

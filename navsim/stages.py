@@ -267,6 +267,7 @@ class VoxelPlanner:
         self.escape_weight = planner.escape_weight
         self.max_expansions = planner.max_expansions or None
         self.allowance_m = planner.body_allowance_m
+        self.fine_cells_m = planner.fine_cells_m
 
     def plan(self, belief: VoxelBelief, position_m: np.ndarray, goal_m: np.ndarray) -> Plan | None:
         """``plan_path`` from ``position_m`` to ``goal_m``; None where no way exists."""
@@ -274,6 +275,7 @@ class VoxelPlanner:
             belief.occupancy, position_m, goal_m, belief.centres_m,
             goal_radius_m=self.goal_radius_m, escape_weight=self.escape_weight,
             max_expansions=self.max_expansions, tracking_allowance_m=self.allowance_m,
+            fine_cells_m=self.fine_cells_m,
         )  # fmt: skip
 
 
@@ -309,9 +311,14 @@ class GuardedTracker:
             )
         if plan is not self._plan:
             self._plan = plan
-            self.tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments)
+            self.tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments,
+                                  guard_zones=plan.guard_zones)  # fmt: skip
+        zones = belief.zone_m
+        if plan.soft_zones.size:
+            zones = zones.copy()
+            zones[plan.soft_zones] = np.nan  # the way out may cross them: its guard lets it
         accel = self.tracker.command(
-            state.position_m, state.velocity_mps, bodies, belief.zone_m, belief.reach_m
+            state.position_m, state.velocity_mps, bodies, zones, belief.reach_m
         )
         self.on_way_out = self.tracker.last_careful
         return accel

@@ -65,6 +65,12 @@ class VoxelGrid:
         return (np.asarray(cells, dtype=float) + 0.5) * self.cell_m
 
 
+FINE_MAX_CELLS = 2_000_000
+"""Largest fine lattice a plan or a feasibility proof uses (an assumption, a cost choice): the
+paper's volume at 0.5 m is 1,228,800 cells, about 57 MB if a search reached every one. A larger
+world keeps its coarse planner (and leaves what the coarse proofs do not decide undecided)."""
+
+
 def lazy_zeros(shape: tuple[int, ...] | int, dtype: np.dtype | type) -> np.ndarray:
     """A zero-filled array whose memory is committed only where it is written (4 KB pages).
 
@@ -121,6 +127,8 @@ class Occupancy:
         # a box holding every blocking sphere ever set (it never shrinks)
         self.box_m = np.array([[np.inf] * 3, [-np.inf] * 3])
         self._index = index
+        self._fine: dict[float, Occupancy] = {}  # by cell edge
+        self._pending: dict[float, dict[int, None]] = {}  # spheres changed since, by cell edge
 
     @property
     def ways_out_made(self) -> bool:
@@ -160,6 +168,62 @@ class Occupancy:
             for i in np.flatnonzero(~np.isnan(self._body_radius)):
                 self._add(self._body_counts, i, self._body_reach(self._body_radius[i]), +1)
         return self._core_counts, self._body_counts
+
+    def refined(self, cell_m: float) -> Occupancy:
+        """The same belief on a lattice of ``cell_m`` cells, made on first use, then kept.
+
+        A believed sphere of zone radius R (clearance + radius, raised to the body as in
+        ``belief_radii``) blocks every fine cell whose centre lies within sqrt(R^2 + m^2),
+        m = half a fine cell diagonal: the straight step between two free fine centres (at
+        most a cell diagonal long) then keeps R from every believed centre, since of two points
+        at distance >= D from a centre the segment between them passes no closer than
+        sqrt(D^2 - (L / 2)^2). From then on ``set`` records what changes and the next call
+        applies it, each sphere once at its latest radius (a label that flips back and forth
+        between two calls costs nothing). Its flips are not reported by ``set``: a plan made
+        on it is checked against each changed zone by whoever flies it.
+        """
+        fine, pending = self._fine.get(cell_m), self._pending.get(cell_m)
+        if fine is None:
+            fine = Occupancy(VoxelGrid(self.grid.size_m, cell_m), self._centres, self._index)
+            held = np.flatnonzero(~np.isnan(self._blocking_radius))
+            fine.set(held, self._fine_radii(self._blocking_radius[held], fine.grid))
+            self._fine[cell_m] = fine
+        elif pending:
+            indices = np.fromiter(pending, dtype=np.int64, count=len(pending))
+            fine.set(indices, self._fine_radii(self._blocking_radius[indices], fine.grid))
+        self._pending[cell_m] = {}
+        return fine
+
+    @contextlib.contextmanager
+    def replaced(self, indices: np.ndarray, blocking_m: np.ndarray) -> Iterator[None]:
+        """Spheres ``indices`` with blocking radii ``blocking_m`` for the duration, then back.
+
+        The counts are changed in place (no grid is copied): nothing else may use this
+        occupancy meanwhile. With no indices it changes nothing.
+        """
+        indices = np.asarray(indices, dtype=np.int64)
+        if not indices.size:
+            yield
+            return
+        before = self._blocking_radius[indices].copy()
+        self.set(indices, blocking_m)
+        try:
+            yield
+        finally:
+            self.set(indices, before)
+
+    def _fine_radii(self, blocking_m: np.ndarray, fine: VoxelGrid) -> np.ndarray:
+        """Fine blocking radii, sqrt(R^2 + m^2), of coarse blocking radii (R + margin)."""
+        zone = np.asarray(blocking_m, dtype=float) - self.grid.margin_m
+        return np.sqrt(zone * zone + fine.margin_m**2)
+
+    @property
+    def zone_radii(self) -> np.ndarray:
+        """(N,) believed zone radius per sphere, clearance + radius (raised to the body); NaN none.
+
+        The blocking radius less the margin: what a plan between fine cells keeps exactly.
+        """
+        return self._blocking_radius - self.grid.margin_m
 
     @property
     def core_blocked(self) -> np.ndarray:
@@ -271,6 +335,8 @@ class Occupancy:
             extremes,
         )
         self.max_blocking_radius_m, self.max_body_radius_m = float(extremes[0]), float(extremes[1])
+        for pending in self._pending.values():
+            pending.update(dict.fromkeys(indices.tolist()))
         return bool(flipped)
 
     def _body_reach(self, body_m: float) -> float:

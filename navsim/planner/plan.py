@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
 
-from navsim.geometry import segment_deepening_among
-from navsim.planner.grid import Occupancy, VoxelGrid
+from navsim.geometry import segment_clearance_among, segment_deepening_among
+from navsim.planner.grid import FINE_MAX_CELLS, Occupancy, VoxelGrid
 from navsim.planner.search import PlanResult, astar, escape, plan_through
 from navsim.planner.shorten import blocked_lead, shorten_path
-from navsim.spatial import near_point
+from navsim.spatial import near_point, near_segment
+
+_NONE = np.empty(0, dtype=np.int64)
+_NONE.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -30,12 +33,19 @@ class Plan:
             of a blocked cell keeps every blocking radius and is not among them.
         reaches_goal: False for a way out of the blocked region with no way on to the goal:
             the drone leaves the believed zone it is in, then hovers.
+        guard_zones: True for a plan on the fine lattice, which may pass within centimetres
+            of a believed zone: the tracker's zone guard then watches every segment of it.
+        soft_zones: the objects whose believed zones the way out passes inside (its leading
+            ``escape_segments``): the tracker's zone guard lets the drone cross those, and only
+            those, as the plan does (believed zones are soft on a way out, bodies never).
     """
 
     waypoints_m: np.ndarray
     grid: PlanResult | None = None
     escape_segments: int = 0
     reaches_goal: bool = True
+    guard_zones: bool = False
+    soft_zones: np.ndarray = field(default_factory=lambda: _NONE)
 
 
 def plan_path(
@@ -48,8 +58,20 @@ def plan_path(
     escape_weight: float = 2.0,
     max_expansions: int | None = None,
     tracking_allowance_m: float = 0.0,
+    fine_cells_m: tuple[float, ...] = (),
 ) -> Plan | None:
     """Plan from ``position_m`` to ``goal_m`` under the current occupancy, or None if no path.
+
+    The voxel A* on the occupancy's own lattice is tried first. Where it finds nothing (or the
+    drone's cell is blocked), the same belief is searched on each lattice of ``fine_cells_m``
+    in turn (``Occupancy.refined``), whose inflation keeps the believed zones exactly rather
+    than a half cell diagonal beyond them (``_fine_plan``); only where they find nothing
+    either does a drone in a blocked cell take a way out (below), and one in a free cell get
+    no plan. With a fine lattice of cell h, any path that keeps d > sqrt(R^2 + m^2) - R + m
+    outside every believed zone of radius R (m = h sqrt(3) / 2) implies a fine path: every
+    point of it is within m of a fine centre, which is then free, and the centres of nearby
+    points are 26-adjacent. At h = 0.5 m that is d = 0.47 m for the smallest id zone (3.5 m)
+    and less for larger zones. A lattice of more than ``FINE_MAX_CELLS`` cells is not tried.
 
     The goal cells are the goal's own cell and every cell whose centre lies within
     ``goal_radius_m`` of the goal point (arriving there completes the mission), so a goal
@@ -94,9 +116,17 @@ def plan_path(
     goal_cells = goal_region(grid, goal, goal_radius_m)
     reaches_goal = True
     inside = occupancy.is_blocked(own)
+    result = None
     if not inside:
         result = astar(blocked, own, goal_cells, cell_m=grid.cell_m, max_expansions=max_expansions)
-    else:
+    for cell_m in fine_cells_m if result is None else ():
+        if math.prod(VoxelGrid(grid.size_m, cell_m).shape) > FINE_MAX_CELLS:
+            break
+        fine = _fine_plan(occupancy, position, goal, goal_radius_m, centres_m, cell_m,
+                          max_expansions, tracking_allowance_m)  # fmt: skip
+        if fine is not None:
+            return fine
+    if inside:
         result, reaches_goal = _way_out(
             occupancy, position, goal_cells, escape_weight, max_expansions, tracking_allowance_m,
         )  # fmt: skip
@@ -110,14 +140,120 @@ def plan_path(
     waypoints = shorten_path(
         points, centres_m, blocking, index=occupancy.index, reach_m=reach, box_m=occupancy.box_m
     )
-    escape_segments = 0
+    escape_segments, soft = 0, _NONE
     if inside:
         escape_segments = blocked_lead(waypoints, centres_m, blocking, index=occupancy.index,
                                        reach_m=reach, box_m=occupancy.box_m)  # fmt: skip
+        soft = crossed_zones(waypoints[: escape_segments + 1], occupancy)
     return Plan(
         waypoints_m=waypoints, grid=result, escape_segments=escape_segments,
-        reaches_goal=reaches_goal,
+        reaches_goal=reaches_goal, soft_zones=soft,
     )  # fmt: skip
+
+
+def crossed_zones(chain_m: np.ndarray, occupancy: Occupancy) -> np.ndarray:
+    """Ascending indices of the believed zones (``Occupancy.zone_radii``) a chain passes inside.
+
+    Those of a way out's leading segments are the zones it was planned to cross: the zones the
+    drone is in and, walled in by others, those it must cross to reach the nearest free cell.
+    """
+    reach = occupancy.max_blocking_radius_m - occupancy.grid.margin_m
+    chain = np.ascontiguousarray(chain_m, dtype=np.float64)
+    return _crossed(chain, occupancy.zone_radii, occupancy.index.arrays, reach)
+
+
+@numba.njit(cache=True)
+def _crossed(chain, zones, index, reach):
+    """The spheres of ``zones`` some segment of ``chain`` passes inside, ascending."""
+    starts, order, dims, cell, centres = index
+    hit = np.zeros(zones.shape[0], dtype=np.bool_)
+    one = np.empty(1, dtype=np.int64)
+    for k in range(chain.shape[0] - 1):
+        near = near_segment(starts, order, dims, cell, centres, chain[k], chain[k + 1], reach)
+        for i in near:
+            one[0] = i
+            if not hit[i] and segment_clearance_among(chain[k], chain[k + 1], centres, zones,
+                                                      one) < 0.0:  # fmt: skip
+                hit[i] = True
+    return np.flatnonzero(hit)
+
+
+FINE_GREED = 4.0
+"""Heuristic weight of the fine lattice's search (weighted A*): its path is at most twice the
+cheapest fine path before shortening, found with a fraction of the expansions. Any path is
+found where one exists, so completeness is unchanged."""
+
+
+def _fine_plan(
+    occupancy: Occupancy,
+    position: np.ndarray,
+    goal: np.ndarray,
+    goal_radius_m: float,
+    centres_m: np.ndarray,
+    cell_m: float,
+    max_expansions: int | None,
+    allowance_m: float,
+) -> Plan | None:
+    """A plan on the fine lattice of ``cell_m`` cells, or None where it holds no path.
+
+    The drone joins the lattice at one of the 27 fine cells around it, free, by a segment that
+    goes deeper into no believed zone and no body; the steps between free fine centres keep
+    every zone radius R exactly (``Occupancy.refined``). A zone the drone is inside (a label
+    changed around it, or tracking took it a hair in) is soft, as on a way out, but no deeper:
+    for this search its radius is the drone's distance from its centre, and the plan names it
+    among its ``soft_zones``. Shortcuts keep the zones plus ``allowance_m``, room for the
+    tracker, and consecutive waypoints stay the fallback, so the chain keeps the zones (and so
+    the bodies) wherever its start does. The tracker's zone guard watches all of it
+    (``guard_zones``).
+    """
+    grid = VoxelGrid(occupancy.grid.size_m, cell_m)
+    zones = occupancy.zone_radii
+    zones_max = occupancy.max_blocking_radius_m - occupancy.grid.margin_m
+    near = occupancy.index.near_point(position, zones_max)
+    distance = np.linalg.norm(occupancy.index.centres_m[near] - position, axis=1)
+    with np.errstate(invalid="ignore"):
+        holding = near[distance < zones[near]]
+    if holding.size:
+        zones = zones.copy()
+        zones[holding] = distance[distance < occupancy.zone_radii[near]] - _SHRINK_M
+    # the fine cells' own rule (``Occupancy.refined``), tested at the 27 cells around the drone
+    # before the fine grid is brought up to date: a drone that cannot join the lattice costs none
+    nodes = np.sqrt(zones * zones + grid.margin_m**2)
+    reach = 4.0 * grid.margin_m + max(occupancy.max_body_radius_m, zones_max)
+    sources, costs = _first_cells_near(
+        position, np.array(grid.cell_of(position), dtype=np.int64), float(cell_m),
+        _NO_GRID, _NO_GRID, np.array(grid.shape, dtype=np.int64), True, nodes,
+        occupancy.body_radii, zones, True, occupancy.index.arrays, reach,
+    )  # fmt: skip
+    if not len(sources):
+        return None
+    fine = occupancy.refined(cell_m)
+    goal_cells = goal_region(fine.grid, goal, goal_radius_m)
+    with fine.replaced(holding, nodes[holding]):
+        result = plan_through(fine.counts, sources, costs, goal_cells, cell_m=cell_m,
+                              max_expansions=max_expansions, greed=FINE_GREED)  # fmt: skip
+    if result is None:
+        return None
+    points = np.vstack([position, fine.grid.centres_of(result.path)])
+    # on to the goal point where that keeps the zones; else the chain ends at its goal cell's
+    # centre, inside the goal ball (arriving there completes the mission)
+    if _keeps(points[-1], goal, occupancy, zones, zones_max):
+        points = np.vstack([points, goal])
+    roomy = zones + allowance_m
+    waypoints = shorten_path(points, centres_m, roomy, index=occupancy.index,
+                             reach_m=zones_max + allowance_m, box_m=occupancy.box_m)  # fmt: skip
+    return Plan(waypoints_m=waypoints, grid=result, guard_zones=True, soft_zones=holding)
+
+
+_SHRINK_M = 1e-6
+"""How far inside the drone a zone holding it is drawn for a fine search (so it starts free)."""
+
+
+def _keeps(a: np.ndarray, b: np.ndarray, occupancy: Occupancy, zones: np.ndarray,
+           reach: float) -> bool:  # fmt: skip
+    """True when the segment a-b keeps every believed zone radius (clearance >= 0)."""
+    near = occupancy.index.near_segment(a, b, reach)
+    return bool(segment_clearance_among(a, b, occupancy.index.centres_m, zones, near) >= 0.0)
 
 
 def _way_out(
@@ -198,6 +334,8 @@ def _first_cells(
     avoid: tuple[np.ndarray, np.ndarray],
     zones_m: np.ndarray | None,
     zones_max_m: float,
+    *,
+    bodies: tuple[np.ndarray, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Cells a drone in a blocked cell may head for first, with their distances in metres.
 
@@ -207,28 +345,39 @@ def _first_cells(
     and, when ``zones_m`` (clearance + radius per object) is given, into no believed zone
     either (``zones_max_m``: at least every finite one of them). The segments are at most
     three half cell diagonals long, so only the objects whose centres lie within that plus the
-    largest radius of the drone are tested: no other can be entered.
+    largest radius of the drone are tested: no other can be entered. ``bodies`` are the body
+    radii to keep and an upper bound on them (default: the occupancy's own; a fine lattice
+    has none of its own).
     """
     grid = occupancy.grid
     position = np.asarray(position_m, dtype=np.float64)
-    reach = 3.0 * grid.margin_m + max(occupancy.max_body_radius_m, zones_max_m)
+    radii, bodies_max = bodies or (occupancy.body_radii, occupancy.max_body_radius_m)
+    reach = 3.0 * grid.margin_m + max(bodies_max, zones_max_m)
     return _first_cells_near(
         position, np.array(grid.cell_of(position), dtype=np.int64), float(grid.cell_m),
-        avoid[0], avoid[1], occupancy.body_radii, _NO_ZONES if zones_m is None else zones_m,
-        zones_m is not None, occupancy.index.arrays, reach,
+        avoid[0], avoid[1], np.array(grid.shape, dtype=np.int64), False, _NO_ZONES, radii,
+        _NO_ZONES if zones_m is None else zones_m, zones_m is not None, occupancy.index.arrays,
+        reach,
     )  # fmt: skip
 
 
 _NO_ZONES = np.full(1, np.nan)
+_NO_GRID = np.zeros((1, 1, 1), dtype=np.bool_)
 
 
 @numba.njit(cache=True)
-def _first_cells_near(position, own, cell, avoid, also_avoid, bodies, zones, use_zones, index,
-                      reach):  # fmt: skip
-    """The cells of ``_first_cells`` (the 27 in x, y, z order) and their distances."""
+def _first_cells_near(position, own, cell, avoid, also_avoid, shape, use_nodes, nodes, bodies,
+                      zones, use_zones, index, reach):  # fmt: skip
+    """The cells of ``_first_cells`` (the 27 in x, y, z order) and their distances.
+
+    With ``use_nodes`` a cell is avoided where its centre lies within a sphere's ``nodes``
+    radius (the rule of ``_add_ball``, over the nearby spheres), instead of where ``avoid`` or
+    ``also_avoid`` is nonzero.
+    """
     starts, order, dims, index_cell, centres = index
     near = near_point(starts, order, dims, index_cell, centres, position, reach)
-    nx, ny, nz = avoid.shape
+    nx, ny, nz = shape[0], shape[1], shape[2]
+
     cells = np.empty((27, 3), dtype=np.int64)
     costs = np.empty(27)
     target = np.empty(3)
@@ -239,11 +388,14 @@ def _first_cells_near(position, own, cell, avoid, also_avoid, bodies, zones, use
                 x, y, z = own[0] + dx, own[1] + dy, own[2] + dz
                 if not (0 <= x < nx and 0 <= y < ny and 0 <= z < nz):
                     continue
-                if avoid[x, y, z] or also_avoid[x, y, z]:
-                    continue
                 target[0] = (x + 0.5) * cell
                 target[1] = (y + 0.5) * cell
                 target[2] = (z + 0.5) * cell
+                if use_nodes:
+                    if _inside_any(x, y, z, cell, centres, nodes, near):
+                        continue
+                elif avoid[x, y, z] or also_avoid[x, y, z]:
+                    continue
                 if segment_deepening_among(position, target, centres, bodies, near) < 0.0:
                     continue
                 if use_zones and (
@@ -257,6 +409,22 @@ def _first_cells_near(position, own, cell, avoid, also_avoid, bodies, zones, use
                 costs[found] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
                 found += 1
     return cells[:found].copy(), costs[:found].copy()
+
+
+@numba.njit(cache=True)
+def _inside_any(x, y, z, cell, centres, radii, among):
+    """True where the centre of cell (x, y, z) lies within a sphere of ``among`` (as _add_ball)."""
+    for n in range(among.shape[0]):
+        i = among[n]
+        r = radii[i]
+        if not r == r:
+            continue
+        dx = (x + 0.5) * cell - centres[i, 0]
+        dy = (y + 0.5) * cell - centres[i, 1]
+        dz = (z + 0.5) * cell - centres[i, 2]
+        if dx * dx + dy * dy + dz * dz <= r * r:
+            return True
+    return False
 
 
 def goal_region(grid: VoxelGrid, goal_m: np.ndarray, radius_m: float) -> np.ndarray:

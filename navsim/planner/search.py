@@ -163,8 +163,9 @@ def _to_box(v: int, lo: int, hi: int) -> int:
 
 
 @numba.njit(cache=True)
-def _search(blocked, avoid, also_avoid, weight, starts, start_g, goals, offsets, step_costs,
-            max_expansions, ws_g, parent, seen, closed, where, hf, hg, hn, call):  # fmt: skip
+def _search(blocked, avoid, also_avoid, weight, greed, starts, start_g, goals, offsets,
+            step_costs, max_expansions, ws_g, parent, seen, closed, where, hf, hg, hn,
+            call):  # fmt: skip
     """A* over flat cell indices from ``starts`` to the nearest of ``goals`` through free cells.
 
     ``start_g`` are the starts' initial costs in cells (all zero for a plain search). A start
@@ -172,7 +173,9 @@ def _search(blocked, avoid, also_avoid, weight, starts, start_g, goals, offsets,
     ``avoid`` and ``also_avoid``, at ``weight`` times the step's length, and from a free cell
     only into free cells, so a path leaves the blocked region once and never re-enters it (a
     way out, then the rest).
-    With free starts this is plain A* through free cells.
+    With free starts this is plain A* through free cells. ``greed`` >= 1 weighs the heuristic
+    in the heap key (weighted A*: a path at most ``greed`` times the cheapest, found with far
+    fewer expansions where obstacles stand in the way; 1 is plain A*).
     The heuristic is the octile distance to the bounding box of the goal cells: a distance to
     a fixed set, so admissible and consistent, and exact for a single goal. The workspace
     arrays are reused across calls: an entry is valid only where ``seen`` (or ``closed``)
@@ -197,7 +200,7 @@ def _search(blocked, avoid, also_avoid, weight, starts, start_g, goals, offsets,
         sx, sy, sz = start // (ny * nz), (start // nz) % ny, start % nz
         h0 = _octile(sx, sy, sz, _to_box(sx, x0, x1), _to_box(sy, y0, y1), _to_box(sz, z0, z1))
         size = _offer(ws_g, parent, seen, where, hf, hg, hn, call, size, start, start_g[i],
-                      start_g[i] + h0, -1)  # fmt: skip
+                      start_g[i] + greed * h0, -1)  # fmt: skip
     expansions = 0
     while size > 0:
         node, g_node, size = _pop(hf, hg, hn, where, size)
@@ -235,10 +238,10 @@ def _search(blocked, avoid, also_avoid, weight, starts, start_g, goals, offsets,
                 parent[nb] = node
                 if fresh:
                     seen[nb] = call
-                    _sift_up(hf, hg, hn, where, size, cost + h, cost, nb)
+                    _sift_up(hf, hg, hn, where, size, cost + greed * h, cost, nb)
                     size += 1
                 else:
-                    _sift_up(hf, hg, hn, where, where[nb], cost + h, cost, nb)
+                    _sift_up(hf, hg, hn, where, where[nb], cost + greed * h, cost, nb)
     return -1, np.inf, expansions
 
 
@@ -343,17 +346,25 @@ class _Workspace:
 _WORKSPACES: dict[tuple[int, int], _Workspace] = {}
 
 
+_SIZES_KEPT = 3
+"""Grid sizes whose workspaces a slot keeps: the planner's two lattices, and one more."""
+
+
 def _workspace(n_cells: int, slot: int = 0) -> _Workspace:
     """Slot 0 serves A*, slot 1 the way out, so a combined plan can trace both legs.
 
-    One workspace per grid size and slot is kept (the last size used): a process that moves on
-    to another grid size gives the old arrays back.
+    Each slot keeps the workspaces of the last ``_SIZES_KEPT`` grid sizes it served (a planner
+    that falls back to its fine lattice alternates between two): a process that moves on to
+    other grid sizes gives the oldest arrays back.
     """
-    ws = _WORKSPACES.get((n_cells, slot))
+    key = (n_cells, slot)
+    ws = _WORKSPACES.pop(key, None)
     if ws is None:
-        for key in [key for key in _WORKSPACES if key[1] == slot]:
-            del _WORKSPACES[key]
-        ws = _WORKSPACES[(n_cells, slot)] = _Workspace(n_cells)
+        same_slot = [k for k in _WORKSPACES if k[1] == slot]
+        for old in same_slot[: max(0, len(same_slot) - _SIZES_KEPT + 1)]:
+            del _WORKSPACES[old]
+        ws = _Workspace(n_cells)
+    _WORKSPACES[key] = ws  # most recently used last
     return ws
 
 
@@ -529,7 +540,7 @@ def astar(
         s = _flat(lead.path[-1], shape, "exit")
     ws = _workspace(blocked.size)
     end, leg_cost, used = _search(
-        blocked, _no_avoid(shape), _no_avoid(shape), 1.0, np.array([s]), np.zeros(1), goals,
+        blocked, _no_avoid(shape), _no_avoid(shape), 1.0, 1.0, np.array([s]), np.zeros(1), goals,
         _OFFSETS, _STEP_COSTS, budget, *ws.arrays(), ws.next_call(),
     )  # fmt: skip
     if end < 0:
@@ -549,6 +560,7 @@ def plan_through(
     avoid: np.ndarray | tuple[np.ndarray, np.ndarray] | None = None,
     escape_weight: float = 1.0,
     max_expansions: int | None = None,
+    greed: float = 1.0,
 ) -> PlanResult | None:
     """The cheapest path that leaves the blocked region from ``sources`` and reaches ``goal``.
 
@@ -567,6 +579,8 @@ def plan_through(
         avoid: optional grid, or pair of grids, of cells the way out must not enter (nonzero).
         escape_weight: cost factor (>= 1) of steps inside the blocked region.
         max_expansions: budget of each leg's search (default: one per cell).
+        greed: weight (>= 1) of the heuristic: the path found costs at most ``greed`` times
+            the cheapest (weighted A*); 1 (default) finds the cheapest.
 
     Returns:
         The path (``escape_cells`` counts its blocked leading cells) with its true length in
@@ -582,7 +596,7 @@ def plan_through(
     budget = blocked.size if max_expansions is None else int(max_expansions)
     ws = _workspace(blocked.size)
     end, _, used = _search(
-        blocked, keep_out, keep_out_too, float(escape_weight), flat_sources,
+        blocked, keep_out, keep_out_too, float(escape_weight), float(greed), flat_sources,
         np.asarray(source_costs, dtype=np.float64) / cell_m, goals, _OFFSETS, _STEP_COSTS,
         budget, *ws.arrays(), ws.next_call(),
     )  # fmt: skip

@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from navsim.config import Scenario
-from navsim.planner.grid import VoxelGrid, count_dtype
+from navsim.planner.grid import FINE_MAX_CELLS, VoxelGrid, count_dtype
 
 COUNT_BYTES = 2
 """Bytes of one cell of a count grid (uint16; uint32 from 65,535 objects on)."""
@@ -37,6 +37,10 @@ WORKSPACE_BYTES = 44
 
 PLANNER_BYTES_PER_CELL = 3 * COUNT_BYTES + 2 * WORKSPACE_BYTES
 """Bytes per voxel if every one were touched: three count grids and two search workspaces."""
+
+FEASIBILITY_BYTES_PER_CELL = WORKSPACE_BYTES + 8 + 4
+"""Bytes per cell of a feasibility window: a search workspace, the flood's queue entry and its
+four one-byte masks (``navsim.planner.feasibility``)."""
 
 OBJECT_BYTES = 1_000
 """Bytes per object: about 250 for its rows in the per-object arrays and about 700 for its label
@@ -84,13 +88,20 @@ def estimate_episode(scenario: Scenario, n_objects: int) -> EpisodeEstimate:
     """Estimate what an episode at N = ``n_objects`` allocates, whatever the agent.
 
     An agent's belief costs what the grids already counted cost, so the estimate holds for
-    every perception model.
+    every perception model. Each fine lattice the planner may use (``planner.fine_cells_m``, up
+    to ``FINE_MAX_CELLS`` cells) adds a count grid and a search workspace per cell, and a
+    feasibility proof one window of at most that size (``FEASIBILITY_BYTES_PER_CELL``).
     """
     grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
     wider = count_dtype(n_objects).itemsize - COUNT_BYTES  # uint32 counts from 65,535 on
     per_cell = PLANNER_BYTES_PER_CELL + 3 * wider
     total = per_cell * math.prod(grid.shape) + OBJECT_BYTES * n_objects
-    return EpisodeEstimate(grid.shape, n_objects, total)
+    for cell_m in scenario.planner.fine_cells_m:
+        cells = math.prod(VoxelGrid(scenario.world.size_m, cell_m).shape)
+        if cells <= FINE_MAX_CELLS:
+            total += (COUNT_BYTES + wider + WORKSPACE_BYTES) * cells
+    finest = min(math.prod(grid.shape) * 64, FINE_MAX_CELLS)  # the truth's 0.5 m window
+    return EpisodeEstimate(grid.shape, n_objects, total + FEASIBILITY_BYTES_PER_CELL * finest)
 
 
 def available_memory_bytes() -> int | None:

@@ -393,6 +393,10 @@ def _coerce(value: object, hint: object, field: str, fail) -> object:
         if not isinstance(value, str):
             fail(field, f"expected a string, got {value!r}")
         return value
+    if origin is tuple and typing.get_args(hint)[-1] is Ellipsis:
+        if not isinstance(value, list):
+            fail(field, f"expected a list of numbers, got {value!r}")
+        return tuple(_coerce(v, typing.get_args(hint)[0], field, fail) for v in value)
     if origin is tuple:
         args = typing.get_args(hint)
         if not isinstance(value, list) or len(value) != len(args):

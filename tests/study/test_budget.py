@@ -82,7 +82,11 @@ def test_an_episode_whose_searches_visit_every_cell_stays_under_the_estimate():
 def test_the_paper_scenario_fits_and_its_estimate_is_small():
     estimate = estimate_episode(Scenario(), 240)
     assert estimate.cells == 40 * 40 * 12
-    assert estimate.bytes < 5 * 2**20
+    # the 2 m grid (19,200 cells, 94 bytes each) and 240 objects, the 1 m and 0.5 m lattices
+    # (153,600 and 1,228,800 cells, a count grid and a workspace: 46 bytes each) and a 0.5 m
+    # feasibility window (56 bytes a cell): 134 MB if every cell of every grid were touched
+    fine = (2 + 44) * (153_600 + 1_228_800) + (44 + 8 + 4) * 1_228_800
+    assert estimate.bytes == 94 * 19_200 + 1_000 * 240 + fine
     assert work_problem(Scenario(), [15, 240], workers=2, available_bytes=2**31) is None
 
 
@@ -91,7 +95,9 @@ def test_a_kilometre_volume_is_refused_with_its_size():
     problem = work_problem(huge, [60])
     cells = 4000 * 4000 * 12
     assert problem.startswith(f"the planner grid is 4000 x 4000 x 12 = {cells:,} cells ")
-    assert f"an episode needs about {gib(budget.PLANNER_BYTES_PER_CELL * cells)}" in problem
+    # its fine lattices are past FINE_MAX_CELLS (not used); a feasibility window is at most that
+    needs = budget.PLANNER_BYTES_PER_CELL * cells + budget.FEASIBILITY_BYTES_PER_CELL * 2_000_000
+    assert f"an episode needs about {gib(needs)}" in problem
     assert problem.endswith("or --allow-large starts it anyway")
 
 
