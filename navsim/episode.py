@@ -31,8 +31,13 @@ from navsim.dynamics import braking_clears
 from navsim.geometry import segment_deepening
 from navsim.perception.sampler import UNSEEN
 from navsim.physics import Physics, physics_window
-from navsim.planner.grid import Occupancy, VoxelGrid, belief_radii
-from navsim.planner.plan import Plan, plan_path
+from navsim.planner.feasibility import (
+    decide,
+    proven_disconnected,
+    smallest_gap_m,
+    spheres_outside,
+)
+from navsim.planner.plan import Plan
 from navsim.scoring import (
     OBSTACLE,
     EpisodeResult,
@@ -85,53 +90,63 @@ class Trace:
         Path(path).write_text(json.dumps(document))
 
 
-def ground_truth_plan(scenario: Scenario, world: World) -> Plan | None:
-    """The shortest start -> goal plan on the true occupancy (true classes, true zones).
+@dataclass(frozen=True)
+class TruthReference:
+    """Whether the ground truth admits a path, and the path that shows it.
 
-    Objects without a zone (bg) do not block. None when the truth leaves no path.
+    Attributes:
+        feasible: True when a witness path keeps ``scoring.feasibility_margin_m`` outside every
+            true zone, False when an outer bound proves that none does, None when undecided
+            (``navsim.planner.feasibility``).
+        witness_m: (K, 3) the witness, from the start into the goal ball; None unless feasible.
+        path_m: its length (SPL's shortest path), metres.
+        margin_m: its smallest distance to a true zone, metres (at least the margin asked).
+        min_time_s: T*, SCT's reference time: the fastest a double integrator could complete
+            the mission along it (``navsim.scoring.min_completion_time_s``).
     """
-    grid = VoxelGrid(scenario.world.size_m, scenario.planner.cell_m)
-    occupancy = Occupancy(grid, world.centres_m, world.index)
-    occupancy.set(
-        np.arange(world.n_objects),
-        *belief_radii(world.radii_m, world.zones_m, scenario.body_m, grid.margin_m),
-    )
-    return plan_path(
-        occupancy,
-        np.asarray(scenario.world.start_m, dtype=float),
-        np.asarray(scenario.world.goal_m, dtype=float),
-        world.centres_m,
-        goal_radius_m=scenario.world.goal_radius_m,
-        escape_weight=scenario.planner.escape_weight,
-        max_expansions=scenario.planner.max_expansions or None,
-    )
+
+    feasible: bool | None
+    witness_m: np.ndarray | None = None
+    path_m: float | None = None
+    margin_m: float | None = None
+    min_time_s: float | None = None
 
 
-def truth_reference(scenario: Scenario, world: World) -> tuple[float | None, float | None]:
-    """(length m, T* s) of the shortened ground-truth plan; (None, None) where it has no path.
+def true_spheres(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """(centres, zone radius = object radius + true zone) of the objects with a zone (id, ood)."""
+    zoned = np.flatnonzero(~np.isnan(world.zones_m))
+    return world.centres_m[zoned], world.radii_m[zoned] + world.zones_m[zoned]
 
-    T* is the reference time of SCT: the fastest a double integrator could complete the
-    mission along that path (``navsim.scoring.min_completion_time_s``).
+
+def truth_reference(scenario: Scenario, world: World) -> TruthReference:
+    """Decide the ground truth's feasibility from the start (``TruthReference``).
+
+    Every true zone is grown by ``scoring.feasibility_margin_m``; the witness is checked
+    exactly against all of them and the box, and T* is taken along it.
     """
-    plan = ground_truth_plan(scenario, world)
-    if plan is None:
-        return None, None
-    length = float(np.linalg.norm(np.diff(plan.waypoints_m, axis=0), axis=1).sum())
+    centres, zones = true_spheres(world)
+    goal = np.asarray(scenario.world.goal_m, dtype=float)
+    decision = decide(
+        scenario.world.size_m, centres, zones + scenario.scoring.feasibility_margin_m,
+        np.asarray(scenario.world.start_m, dtype=float), goal, scenario.world.goal_radius_m,
+    )  # fmt: skip
+    witness = decision.witness_m
+    if witness is None:
+        return TruthReference(decision.feasible)
     fastest = min_completion_time_s(
-        plan.waypoints_m, np.asarray(scenario.world.goal_m, dtype=float),
-        scenario.world.goal_radius_m, max_accel_mps2=scenario.drone.max_accel_mps2,
+        witness, goal, scenario.world.goal_radius_m, max_accel_mps2=scenario.drone.max_accel_mps2,
         max_speed_mps=scenario.drone.max_speed_mps,
     )  # fmt: skip
-    return length, fastest
+    return TruthReference(True, witness, decision.length_m, smallest_gap_m(witness, centres, zones),
+                          fastest)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=512)
-def generated_truth_reference(
-    scenario: Scenario, n_objects: int, seed: int
-) -> tuple[float | None, float | None]:
+def generated_truth_reference(scenario: Scenario, n_objects: int, seed: int) -> TruthReference:
     """``truth_reference`` of the generated world of (scenario, N, seed).
 
-    Cached per process: every agent at a seed shares it.
+    It depends on the world only, never on the agent: cached per process, so every agent at a
+    seed flown by one worker shares one decision.
     """
     return truth_reference(scenario, generated_world(scenario, n_objects, seed))
 
@@ -147,7 +162,13 @@ def generated_world(scenario: Scenario, n_objects: int, seed: int) -> World:
 
 
 REST_SPEED_MPS = 1e-9
-"""Below this speed the drone is at rest; at rest, seeing nothing new, nothing can change."""
+"""Below this speed the drone is at rest; at rest, commanding no motion and seeing nothing new,
+nothing can change."""
+
+STUCK_CAUSES = ("no_path", "no_progress")
+"""Why a drone ended stuck: at rest without a plan, seeing nothing new (``no_path``), or still
+within ``scoring.no_progress_m`` of where it was ``scoring.no_progress_s`` before
+(``no_progress``)."""
 
 
 class Episode:
@@ -215,6 +236,10 @@ class Episode:
         self.belief_changes = 0  # labels changed (drawn anew or forgotten), over the episode
         self.collision_object: int | None = None
         self.rest_since_s: float | None = None  # at rest, seeing nothing new, since then
+        self.stuck_cause: str | None = None
+        self._saw_nothing = True  # no label changed at this step's perception
+        self._starts = [self.start_m]  # the position at each control step's start
+        self._window = round(scenario.scoring.no_progress_s / drone.dt_s)
         self.update = BeliefUpdate.nothing()
         self.state = DroneState(0.0, self.start_m.copy(), np.zeros(3))
         self._at_rest = True
@@ -263,10 +288,7 @@ class Episode:
                 self.scenario.planner.speed_gain,
             )  # fmt: skip
             self._late_ids = self._late_ids[self._late[self._late_ids]]
-        still = self._at_rest and changed.size == 0
-        self.rest_since_s = (
-            (t0 if self.rest_since_s is None else self.rest_since_s) if still else None
-        )
+        self._saw_nothing = changed.size == 0
         return update
 
     @property
@@ -280,10 +302,23 @@ class Episode:
         A drone at rest given exactly no acceleration stays exactly where it is (stepping
         MuJoCo would move it by its residual 1e-16 m/s); its position is scored for every
         sub-step. ``plan_index`` is the trace's index of the plan flown (-1: none).
+
+        At rest, commanding no motion (|a| dt below ``REST_SPEED_MPS``) and seeing nothing new,
+        the drone is still: ``rest_since_s`` holds since when. A drone that ends this step
+        within ``scoring.no_progress_m`` of where it was ``scoring.no_progress_s`` before ends
+        the episode stuck (``no_progress``).
         """
         physics, drone = self.physics, self.scenario.drone
         state, substep_s = self.state, drone.physics_timestep_s
         accel = np.asarray(accel_mps2, dtype=float)
+        still = (
+            self._at_rest and self._saw_nothing and float(accel @ accel) * drone.dt_s**2
+            < REST_SPEED_MPS**2
+        )  # fmt: skip
+        if not still:
+            self.rest_since_s = None
+        elif self.rest_since_s is None:
+            self.rest_since_s = state.t_s
         if self.trace is not None:
             self.trace.steps.append(
                 _trace_step(
@@ -308,6 +343,23 @@ class Episode:
             flown = flown[: at_goal + 1]
         self.path_length_m += polyline_length(state.position_m, flown)
         self.step_index += 1
+        if self.outcome == "timeout":
+            self._review_progress(positions[-1])
+
+    def _review_progress(self, position_m: np.ndarray) -> None:
+        """End the episode stuck (``no_progress``) when the drone is still where it was."""
+        self._starts.append(position_m)
+        k, window = self.step_index, self._window
+        if k < window:
+            return
+        then = self._starts[k - window]
+        if float(np.linalg.norm(position_m - then)) < self.scenario.scoring.no_progress_m:
+            self.outcome, self.stuck_cause = "stuck", "no_progress"
+            self.end_time_s = k * self.scenario.drone.dt_s
+            if (
+                self.rest_since_s is None
+            ):  # at rest since: stuck since then; else the window's start
+                self.rest_since_s = (k - window) * self.scenario.drone.dt_s
 
     def hold_to_limit(self) -> None:
         """Score the rest position for every sub-step left, as stepping to the limit would.
@@ -315,6 +367,8 @@ class Episode:
         For a drone at rest that can see nothing new from here on: at no cost.
         """
         drone, state = self.scenario.drone, self.state
+        if self.rest_since_s is None:
+            self.rest_since_s = state.t_s
         self.scorer.hold(state.position_m, (self.max_steps - self.step_index) * drone.substeps)
         if self.trace is not None:
             self.trace.steps.append(
@@ -323,6 +377,22 @@ class Episode:
                 )  # fmt: skip
             )
         self.step_index = self.max_steps
+
+    def stuck_proven(self) -> bool | None:
+        """Whether the belief, from where the drone is, is proven to hold no path to the goal.
+
+        The outer bound of ``navsim.planner.feasibility`` over the believed zones (clearance +
+        radius about each centre), where a zone the drone is inside binds only as far as the
+        drone already is (it may leave it: believed zones are soft on a way out). None for a
+        belief without zones (a user's own).
+        """
+        zones = getattr(self.belief, "zone_m", None)
+        if zones is None:
+            return None
+        position = self.physics.position_m
+        centres, radii = spheres_outside(position, self._centres, zones)
+        return proven_disconnected(self.scenario.world.size_m, centres, radii, position,
+                                   self.goal_m, self.scenario.world.goal_radius_m)  # fmt: skip
 
     def collision_cause(self) -> str | None:
         """What the agent believed about the object it hit (``COLLISION_CAUSES``), or None."""
@@ -339,16 +409,18 @@ class Episode:
         """The episode's record; ``pilot`` supplies the planner's counters (zero without one)."""
         pilot = pilot or PilotStats()
         scorer, world, drone = self.scorer, self.world, self.scenario.drone
-        outcome, stuck_since = self.outcome, None
+        outcome, stuck_since, cause = self.outcome, None, self.stuck_cause
         if outcome == "timeout" and self.rest_since_s is not None:
-            outcome, stuck_since = "stuck", round(self.rest_since_s, 9)
+            outcome, cause = "stuck", "no_path"
+        if outcome == "stuck":
+            stuck_since = round(self.rest_since_s, 9)
         completed = outcome == "goal"
         collided = outcome == "collision"
         intruded = scorer.inside_substeps > 0
         unsafe = collided or intruded
         minima = [None if math.isinf(x) else float(x) for x in scorer.min_surface_m]
         by_cause = scorer.time_by_cause_s()
-        truth_m, truth_s = self.truth
+        truth = self.truth
         hit = self.collision_object
         result = EpisodeResult(
             agent=self.agent.name,
@@ -364,6 +436,8 @@ class Episode:
             time_s=round(self.end_time_s, 9),
             completion_time_s=round(self.end_time_s, 9) if completed else None,
             stuck_since_s=stuck_since,
+            stuck_cause=cause,
+            stuck_proven=None if outcome != "stuck" else self.stuck_proven(),
             path_length_m=self.path_length_m,
             replans=pilot.replans,
             plan_failures=pilot.plan_failures,
@@ -389,9 +463,10 @@ class Episode:
             collision_object=hit,
             collision_class=None if hit is None else TRUE_CLASSES[int(world.classes[hit])],
             collision_cause=self.collision_cause(),
-            truth_feasible=truth_m is not None,
-            truth_path_m=truth_m,
-            truth_min_time_s=truth_s,
+            truth_feasible=truth.feasible,
+            truth_path_m=truth.path_m,
+            truth_margin_m=truth.margin_m,
+            truth_min_time_s=truth.min_time_s,
             planner_s=pilot.planner_s,
             wall_s=time.perf_counter() - self.wall_start,
         )
@@ -466,6 +541,15 @@ class Autopilot:
             self._need_plan = _crosses(
                 self.controller.path_ahead_m(state), episode._centres[newly],
                 episode.world.radii_m[newly] + self._body_m,
+            )  # fmt: skip
+        fine = flying and self.plan.guard_zones and self._occupancy is not None
+        if fine and update.indices.size and not self._need_plan:
+            # a plan of the fine lattice keeps the zones exactly, not the voxels' margin: a
+            # zone that changed inside blocked voxels may lie across it
+            changed = update.indices
+            self._need_plan = _crosses(
+                self.controller.path_ahead_m(state), episode._centres[changed],
+                self._occupancy.zone_radii[changed],
             )  # fmt: skip
         at_rest = not flying and episode.at_rest
         if at_rest and not np.array_equal(state.position_m, self._planned_at):
@@ -606,4 +690,5 @@ def _trace_plan(t: float, plan: Plan | None) -> dict:
         "waypoints": plan.waypoints_m.tolist(),
         "escape_segments": plan.escape_segments,
         "reaches_goal": plan.reaches_goal,
+        "fine": plan.guard_zones,
     }

@@ -485,8 +485,14 @@ class EpisodeResult:
     ``escape_time_s`` the flight time spent on ways out of blocked regions; ``guard_brakes``
     the control steps on which the tracker's body guard braked instead of tracking;
     ``no_way_out`` the planning calls from a blocked cell that found no way out keeping the
-    body constraint. ``truth_feasible`` says whether the ground truth admits a path (its
-    length ``truth_path_m`` and SCT's reference time ``truth_min_time_s``, None if not).
+    body constraint. ``stuck_cause`` says why a drone ended stuck (``no_path``: at rest
+    without a plan, seeing nothing new; ``no_progress``: it stayed put while trying), and
+    ``stuck_proven`` whether the belief it ended with is proven to hold no path from where
+    it is. ``truth_feasible`` says whether the ground truth admits a path keeping
+    ``scoring.feasibility_margin_m`` outside every true zone: True with a witness path (its
+    length ``truth_path_m``, its smallest distance to a true zone ``truth_margin_m`` and SCT's
+    reference time along it ``truth_min_time_s``), False with a proof that none does, None
+    when undecided.
     """
 
     agent: str
@@ -502,6 +508,8 @@ class EpisodeResult:
     time_s: float
     completion_time_s: float | None
     stuck_since_s: float | None
+    stuck_cause: str | None
+    stuck_proven: bool | None
     path_length_m: float
     replans: int
     plan_failures: int
@@ -525,8 +533,9 @@ class EpisodeResult:
     collision_object: int | None
     collision_class: str | None
     collision_cause: str | None
-    truth_feasible: bool
+    truth_feasible: bool | None
     truth_path_m: float | None
+    truth_margin_m: float | None
     truth_min_time_s: float | None
     planner_s: float
     wall_s: float

@@ -8,7 +8,7 @@ from conftest import make_world
 from navsim.agents import Agent, resolve_agent
 from navsim.config import PerceptionConfig, Scenario, ScoringConfig, WorldConfig
 from navsim.dynamics import min_time_to_cover, stopping_distance
-from navsim.episode import Trace, ground_truth_plan, run_episode
+from navsim.episode import Trace, run_episode
 from navsim.geometry import segment_deepening
 from navsim.perception.model import three_way
 from navsim.world import BG, ID, OOD, generate_world
@@ -41,13 +41,12 @@ def test_empty_world_time_is_within_ten_percent_of_the_minimum(scenario, oracle)
 
 @pytest.mark.parametrize("n", [15, 30, 60, 90, 120, 180, 240])
 def test_oracle_is_never_unsafe_and_completes_what_the_truth_allows(scenario, oracle, n):
+    # every world with a witness path that keeps 0.5 m outside every true zone is completed
     for seed in range(40):
         result = run_episode(scenario, oracle, n_objects=n, seed=seed)
         assert not result.unsafe, (n, seed, result.max_intrusion_m)
-        if n <= 30:
-            world = generate_world(scenario.world, scenario.scoring, n, seed)
-            if ground_truth_plan(scenario, world) is not None:
-                assert result.completed, (n, seed, result.outcome)
+        if result.truth_feasible:
+            assert result.completed, (n, seed, result.outcome)
 
 
 def test_blind_agent_flies_into_an_id_object_and_collides(scenario):
@@ -229,8 +228,8 @@ def test_dense_worlds_every_plan_keeps_the_body_constraint(scenario, n, agent_na
         result = run_episode(scenario, agent, n_objects=n, seed=seed, world=world, trace=trace)
         assert result.collision_cause != "planner", (agent_name, n, seed)
         assert_plans_keep_bodies(trace, agent, scenario, world)
-        escapes += sum(bool(p.get("escape_segments")) for p in trace.plans)
-    assert escapes > 0  # ways out were exercised
+        escapes += sum(bool(p.get("escape_segments") or p.get("fine")) for p in trace.plans)
+    assert escapes > 0  # ways out, or plans on the fine lattices near zones, were exercised
 
 
 def test_zones_to_the_drones_surface_are_kept_by_the_oracle_and_scored_wider(oracle):

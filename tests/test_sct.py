@@ -7,7 +7,7 @@ import pytest
 
 from navsim.agents import resolve_agent
 from navsim.config import Scenario, WorldConfig
-from navsim.episode import generated_truth_reference, ground_truth_plan, run_episode
+from navsim.episode import generated_truth_reference, run_episode, truth_reference
 from navsim.scoring import min_completion_time_s, path_length_to_ball
 from navsim.world import generate_world
 
@@ -51,28 +51,32 @@ def test_t_star_is_the_closed_form_of_a_straight_path():
     # mission completes 2 m before the goal point, after s = 74 m. From rest: 1.6 s to reach
     # 4 m/s at 2.5 m/s^2 over v^2 / 2a = 3.2 m, then (74 - 3.2) / 4 s at full speed.
     scenario = Scenario()
-    plan = ground_truth_plan(scenario, generate_world(scenario.world, scenario.scoring, 0, 0))
-    np.testing.assert_allclose(plan.waypoints_m, [scenario.world.start_m, scenario.world.goal_m])
+    truth = truth_reference(scenario, generate_world(scenario.world, scenario.scoring, 0, 0))
+    np.testing.assert_allclose(truth.witness_m, [scenario.world.start_m, scenario.world.goal_m])
     v, a = scenario.drone.max_speed_mps, scenario.drone.max_accel_mps2
     closed_form = v / a + (76.0 - 2.0 - v * v / (2 * a)) / v
     assert closed_form == pytest.approx(19.3)
-    assert generated_truth_reference(scenario, 0, 0) == pytest.approx((76.0, closed_form))
+    truth = generated_truth_reference(scenario, 0, 0)
+    assert (truth.path_m, truth.min_time_s) == pytest.approx((76.0, closed_form))
     # a mission shorter than the ramp never reaches full speed: T* = sqrt(2 s / a)
     short = Scenario(world=WorldConfig(start_m=(10.0, 40.0, 12.0), goal_m=(13.0, 40.0, 12.0)))
-    assert generated_truth_reference(short, 0, 0) == pytest.approx((3.0, math.sqrt(2 * 1.0 / a)))
+    truth = generated_truth_reference(short, 0, 0)
+    assert (truth.path_m, truth.min_time_s) == pytest.approx((3.0, math.sqrt(2 * 1.0 / a)))
     # other limits
     chain = np.array([[0.0, 0, 0], [100.0, 0, 0]])
     fastest = min_completion_time_s(chain, chain[-1], 5.0, max_accel_mps2=1.0, max_speed_mps=10.0)
     assert fastest == pytest.approx(10.0 + (95.0 - 50.0) / 10.0)
 
 
-def test_no_flight_is_faster_than_t_star():
+def test_no_flight_is_much_faster_than_t_star():
+    # T* is taken along the witness, which keeps 0.5 m outside every true zone; the oracle may
+    # pass closer, so it can beat T* by the little that buys (SCT caps at 1), never by much
     scenario = Scenario()
     oracle = resolve_agent("oracle")
     for n, seed in [(0, 0), (15, 1), (30, 2)]:
-        _, fastest = generated_truth_reference(scenario, n, seed)
+        fastest = generated_truth_reference(scenario, n, seed).min_time_s
         record = run_episode(scenario, oracle, n_objects=n, seed=seed)
         assert record.completed
-        assert record.time_s >= fastest - 1e-9
+        assert record.time_s >= (fastest - 1e-9 if n == 0 else 0.98 * fastest)
     record = run_episode(scenario, oracle, n_objects=0, seed=0)
     assert 19.3 <= record.time_s < 20.5  # close: it only loses speed braking for the goal

@@ -519,7 +519,9 @@ def format_result(record: dict) -> str:
     verdict = "SAFE MISSION" if record["safe_mission"] else "not a safe mission"
     ended = record["outcome"]
     if ended == "stuck":
-        ended = f"stuck (at rest without a path from {record['stuck_since_s']:.1f} s)"
+        proof = "proven: the belief holds no path" if record["stuck_proven"] else "not proven"
+        how = "at rest without a path" if record["stuck_cause"] == "no_path" else "no progress"
+        ended = f"stuck ({how} from {record['stuck_since_s']:.1f} s; {proof})"
     why = []
     if record["collided"]:
         why.append(f"collision: {record['collision_cause']}")
@@ -530,7 +532,15 @@ def format_result(record: dict) -> str:
             if record[f"time_in_zones_{cause}_s"] > 0
         )
         why.append(f"first intrusion: {record['intrusion_cause']}; inside by cause: {causes}")
-    feasible = "admits a path" if record["truth_feasible"] else "admits no path"
+    if record["truth_feasible"]:
+        feasible = (
+            f"admits a path ({record['truth_path_m']:.1f} m, keeping "
+            f"{record['truth_margin_m']:.2f} m outside every true zone)"
+        )
+    elif record["truth_feasible"] is None:
+        feasible = "is undecided (no path found, none ruled out)"
+    else:
+        feasible = "admits no path (proven)"
     lines = [
         f"{record['agent']}  N={record['n_objects']}  seed={record['seed']}: "
         f"{ended} after {record['time_s']:.1f} s  ({verdict})",

@@ -111,12 +111,14 @@ def summarize(
     rows = []
     for agent in order:
         for n, group in ok[ok["agent"] == agent].groupby("n_objects", sort=True):
-            feasible = group["truth_feasible"].astype(bool).to_numpy()
+            verdict = group["truth_feasible"]
+            feasible = (verdict == True).fillna(False).to_numpy(dtype=bool)  # noqa: E712
             row = {
                 "agent": agent,
                 "n_objects": int(n),
                 "episodes": len(group),
                 "feasible_worlds": int(feasible.sum()),
+                "undecided_worlds": int(verdict.isna().sum()),
             }
             flags = _flags(group)
             for column in RATES:

@@ -53,7 +53,9 @@ def _record_columns() -> list[tuple[str, str]]:
 
 RECORD_COLUMNS = _record_columns()
 _BOOL_COLUMNS = frozenset(
-    name for name, hint in typing.get_type_hints(EpisodeResult).items() if hint is bool
+    name
+    for name, hint in typing.get_type_hints(EpisodeResult).items()
+    if hint is bool or hint == bool | None
 )
 EXTRA_COLUMNS = [
     ("status", "TEXT"),
@@ -341,4 +343,3 @@ class ResultStore:
     def close(self) -> None:
         """Close the connection."""
         self._db.close()
-

@@ -79,9 +79,11 @@ def test_a_controller_of_ones_own_flies_the_loop():
     record = run_episode(
         scenario, resolve_agent("oracle"), n_objects=30, seed=1, controller=Hover(scenario)
     )
-    # it plans (navsim's planner) but never moves: at rest, seeing nothing new, after t = 0
+    # it plans (navsim's planner) but never moves: at rest, seeing nothing new, after t = 0,
+    # with a plan it does not fly: the episode ends when it has made no progress for 60 s
     assert record.replans >= 1 and record.path_length_m == 0.0
-    assert record.outcome == "stuck" and record.stuck_since_s == pytest.approx(0.2)
+    assert record.outcome == "stuck" and record.stuck_cause == "no_progress"
+    assert record.stuck_since_s == pytest.approx(0.2) and record.time_s == pytest.approx(60.0)
     assert not record.unsafe
 
 

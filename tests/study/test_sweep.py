@@ -374,7 +374,9 @@ def test_overrides_run_exactly_the_subgrid_with_the_same_results(reference, tmp_
     full = pd.read_csv(reference / "episodes.csv")
     full = full[full["agent"].isin(["yolov8-aot-m0", "oracle"]) & (full["n_objects"] == 30)]
     full = full[full["seed"] < 2].reset_index(drop=True)
-    pd.testing.assert_frame_equal(subset, full)  # an episode does not depend on the grid
+    # an episode does not depend on the grid (a text column that is empty in the subset reads
+    # back as floats: the values are compared, not what the reader guessed of their type)
+    pd.testing.assert_frame_equal(subset, full, check_dtype=False)
 
 
 def test_more_seeds_extend_a_finished_sweep_in_place(reference, copy_of):
@@ -478,9 +480,8 @@ def test_every_row_stores_the_sct_reference_time(reference):
     scenario = load_scenario(SMALL).scenario
     beaten = 0
     for _, row in rows.iterrows():
-        length, fastest = generated_truth_reference(
-            scenario, int(row["n_objects"]), int(row["seed"])
-        )
+        truth = generated_truth_reference(scenario, int(row["n_objects"]), int(row["seed"]))
+        length, fastest = truth.path_m, truth.min_time_s
         if length is None:
             assert np.isnan(row["truth_path_m"]) and np.isnan(row["truth_min_time_s"])
             continue
