@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from navsim.agents import Agent
@@ -492,7 +493,9 @@ class Autopilot:
 
     It replans exactly when the belief turns a cell free or blocked (the paper's rule), when
     the chain being flown runs out, when a newly believed body lies across it, and when a
-    drone that braked to rest without a plan has moved since it last tried; a way out with no
+    drone that braked to rest without a plan has moved since it last tried; a plan on the fine
+    lattices (``Plan.guard_zones``) is kept while it stays valid: it is replanned when a
+    changed zone lies across it or it runs out, not at every change of the voxels; a way out with no
     way on is flown to its end unless its exit cell is no longer free. ``act`` returns None
     when the drone is at rest without a plan, tried from where it is, and saw nothing new:
     then nothing can change before the time limit.
@@ -532,7 +535,8 @@ class Autopilot:
         episode = self.episode
         state, update = episode.state, episode.update
         flying = self.plan is not None
-        if update.occupancy_changed:
+        fine = flying and self.plan.guard_zones and self._occupancy is not None
+        if update.occupancy_changed and not fine:
             self._need_plan = self._leaving is None or self._occupancy.is_blocked(self._leaving)
         newly = update.new_obstacles
         if flying and newly.size and not self._need_plan:
@@ -542,7 +546,6 @@ class Autopilot:
                 self.controller.path_ahead_m(state), episode._centres[newly],
                 episode.world.radii_m[newly] + self._body_m,
             )  # fmt: skip
-        fine = flying and self.plan.guard_zones and self._occupancy is not None
         if fine and update.indices.size and not self._need_plan:
             # a plan of the fine lattice keeps the zones exactly, not the voxels' margin: a
             # zone that changed inside blocked voxels may lie across it
@@ -658,9 +661,17 @@ def run_episode(
 
 def _crosses(chain_m: np.ndarray, centres_m: np.ndarray, radii_m: np.ndarray) -> bool:
     """True when a segment of the chain goes deeper into one of the spheres than it starts."""
-    return any(
-        segment_deepening(a, b, centres_m, radii_m) < 0.0 for a, b in zip(chain_m[:-1], chain_m[1:])
-    )
+    chain = np.ascontiguousarray(chain_m, dtype=np.float64)
+    centres = np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3)
+    return bool(_chain_crosses(chain, centres, np.ascontiguousarray(radii_m, dtype=np.float64)))
+
+
+@numba.njit(cache=True)
+def _chain_crosses(chain, centres, radii):
+    for k in range(chain.shape[0] - 1):
+        if segment_deepening(chain[k], chain[k + 1], centres, radii) < 0.0:
+            return True
+    return False
 
 
 def _trace_step(t, position, velocity, accel, sensor: Sensor, plan: int) -> dict:
