@@ -428,8 +428,8 @@ def plot_safe_mission(
     Returns:
         A Figure with one Axes; per agent a line (``gid`` ``"safe_mission:AGENT"``, x = N,
         y = safe_mission_rate) over its 95% Wilson band (``"safe_mission-band:AGENT"``). Each
-        N at which no world is feasible (``feasible_worlds`` 0) is shaded and labelled
-        (``"infeasible:N"``).
+        N at which every world is proven infeasible (``feasible_worlds`` and
+        ``undecided_worlds`` 0) is shaded and labelled (``"infeasible:N"``).
 
     Raises:
         ValueError: for an agent the table does not hold.
@@ -453,13 +453,15 @@ def plot_safe_mission(
 
 
 def _mark_infeasible(ax: Axes, summary: pd.DataFrame) -> None:
-    """Shade the densities where no world's ground truth admits a path.
+    """Shade the densities where every world's ground truth is proven to admit no path.
 
     Each such N gets the span halfway to its neighbours (a little either side at the ends).
+    A density with an undecided world is not shaded.
     """
     if "feasible_worlds" not in summary or summary.empty:
         return
-    by_n = summary.groupby("n_objects")["feasible_worlds"].max().sort_index()
+    open_worlds = summary["feasible_worlds"] + summary.get("undecided_worlds", 0)
+    by_n = open_worlds.groupby(summary["n_objects"]).max().sort_index()
     values = by_n.index.to_numpy(dtype=float)
     edge = 0.03 * max(float(values[-1] - values[0]), 1.0)
     limits = ax.get_xlim()
@@ -474,7 +476,7 @@ def _mark_infeasible(ax: Axes, summary: pd.DataFrame) -> None:
     ax.set_xlim(limits)
     if marked:
         ax.text(
-            0.99, 0.97, "shaded: no world admits a path (truth)", transform=ax.transAxes,
+            0.99, 0.97, "shaded: no world admits a path (proven)", transform=ax.transAxes,
             ha="right", va="top", fontsize=8, color="0.35",
         )  # fmt: skip
 
