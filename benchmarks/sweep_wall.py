@@ -1,6 +1,11 @@
 """Wall time of the default sweep (scenarios/paper.toml: 1,960 episodes) on this machine.
 
 Run: python benchmarks/sweep_wall.py [--integrator rk4 euler] [--jobs N] [--seeds K]
+     [--scenario FILE]
+
+To compare with an earlier commit in one session: check it out elsewhere (``git worktree add
+/tmp/base COMMIT``) and run this script with ``PYTHONPATH=/tmp/base`` and ``--scenario
+/tmp/base/scenarios/paper.toml``, then as usual, one after the other on an idle machine.
 
 Each integrator runs the full paper grid into a fresh temporary folder through the same code
 path as `navsim sweep` (loky workers, SQLite store, CSV exports), so the figure includes worker
@@ -26,8 +31,9 @@ def main() -> None:
     parser.add_argument("--integrator", nargs="+", default=["rk4", "euler"])
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--seeds", type=int, default=None)
+    parser.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
     args = parser.parse_args()
-    text = Path(DEFAULT_SCENARIO).read_text()
+    text = Path(args.scenario).read_text()
     print(f"{'integrator':>10} {'episodes':>9} {'wall s':>8} {'ep/s':>7} {'sum episode s':>14}")
     for integrator in args.integrator:
         with tempfile.TemporaryDirectory() as tmp:
