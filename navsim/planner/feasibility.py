@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from navsim.planner.check.space import TOLERANCE_M, FreeSpace
-from navsim.planner.grid import FINE_MAX_CELLS
+from navsim.planner.grid import FINE_MAX_CELLS, _add_ball
 from navsim.planner.search import plan_through
 from navsim.planner.shorten import shorten_path
 
@@ -318,27 +318,12 @@ def _flood(kept, start):
     return reached.reshape(kept.shape)
 
 
-@numba.njit(cache=True)
-def _near_cells(shape, cell, centres, radii):
-    """Cells whose centres lie within (<=) the radius of some sphere."""
-    out = np.zeros((shape[0], shape[1], shape[2]), dtype=np.bool_)
-    for s in range(centres.shape[0]):
-        r = radii[s]
-        lo = np.empty(3, dtype=np.int64)
-        hi = np.empty(3, dtype=np.int64)
-        for a in range(3):
-            lo[a] = max(0, int(math.ceil((centres[s, a] - r) / cell - 0.5)))
-            hi[a] = min(shape[a] - 1, int(math.floor((centres[s, a] + r) / cell - 0.5)))
-        r2 = r * r
-        for i in range(lo[0], hi[0] + 1):
-            dx = (i + 0.5) * cell - centres[s, 0]
-            for j in range(lo[1], hi[1] + 1):
-                dy = (j + 0.5) * cell - centres[s, 1]
-                for k in range(lo[2], hi[2] + 1):
-                    dz = (k + 0.5) * cell - centres[s, 2]
-                    if dx * dx + dy * dy + dz * dz <= r2:
-                        out[i, j, k] = True
-    return out
+def _near_cells(shape, cell, centres, radii) -> np.ndarray:
+    """Cells whose centres lie within (<=) the radius of some sphere (the occupancy's rule)."""
+    counts = np.zeros(shape, dtype=np.uint32)
+    for (x, y, z), r in zip(centres, radii):
+        _add_ball(counts, x, y, z, r, 1, cell)
+    return counts > 0
 
 
 @numba.njit(cache=True)
