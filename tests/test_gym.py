@@ -67,9 +67,9 @@ def fly(env: NavigateEnv, seed: int):
     ("agent", "n", "seed", "outcome"),
     [
         ("oracle", 30, 1, "goal"),
-        ("yolov8-aot-m0", 180, 38, "collision"),
-        ("binary-t075", 90, 14, "collision"),
-        ("oracle", 120, 0, "stuck"),
+        ("frcnn-aot-m0", 180, 0, "collision"),
+        ("binary-t075", 60, 37, "collision"),
+        ("oracle", 120, 4, "stuck"),
     ],
 )
 def test_the_autopilot_through_the_environment_reproduces_navsim_run(agent, n, seed, outcome):
