@@ -18,7 +18,8 @@ of ``make`` is optional (the paper scenario, the oracle, N = 30).
   step it ends inside a zone it believes in, minus ``collision_penalty`` on a collision, plus
   ``goal_bonus`` at the goal. The reward is the policy's signal only; the ground truth scores
   the episode, as always.
-- ``terminated`` at the goal or a collision, ``truncated`` at the time limit. At the end
+- ``terminated`` at the goal or a collision, ``truncated`` at the time limit or when the drone
+  has made no progress for ``scoring.no_progress_s`` (the record's ``stuck``). At the end
   ``info["episode"]`` holds the episode record, scored against the ground truth exactly as
   ``navsim run`` scores it; the counters of navsim's own planner in it (replans, plan
   failures, ways out, guard brakes, planner time) are zero, since the policy planned.
