@@ -88,10 +88,8 @@ def decide(
     Returns:
         The verdict with its witness; see the module docstring for what each answer proves.
     """
-    free = FreeSpace.from_belief(size_m, centres_m, radii_m)
-    start = np.asarray(start_m, dtype=np.float64)
-    goal = np.asarray(goal_m, dtype=np.float64)
-    feasible, witness, cell = _levels(free, start, goal, goal_radius_m, cells_m, witness=True)
+    feasible, witness, cell = _levels(*_problem(size_m, centres_m, radii_m, start_m, goal_m),
+                                      goal_radius_m, cells_m, witness=True)  # fmt: skip
     return Feasibility(feasible, witness, cell)
 
 
@@ -109,10 +107,14 @@ def proven_disconnected(
 
     Arguments as for ``decide``; False means not proven (a path may or may not exist).
     """
+    problem = _problem(size_m, centres_m, radii_m, start_m, goal_m)
+    return _levels(*problem, goal_radius_m, cells_m, witness=False)[0] is False
+
+
+def _problem(size_m, centres_m, radii_m, start_m, goal_m) -> tuple:
+    """(free space, start, goal) as the levels take them."""
     free = FreeSpace.from_belief(size_m, centres_m, radii_m)
-    start = np.asarray(start_m, dtype=np.float64)
-    goal = np.asarray(goal_m, dtype=np.float64)
-    return _levels(free, start, goal, goal_radius_m, cells_m, witness=False)[0] is False
+    return free, np.asarray(start_m, dtype=np.float64), np.asarray(goal_m, dtype=np.float64)
 
 
 @dataclass(frozen=True)

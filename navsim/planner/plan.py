@@ -179,8 +179,8 @@ def _crossed(chain, zones, index, reach):
 
 
 FINE_GREED = 4.0
-"""Heuristic weight of the fine lattice's search (weighted A*): its path is at most twice the
-cheapest fine path before shortening, found with a fraction of the expansions. Any path is
+"""Heuristic weight of the fine lattice's search (weighted A*): its path is at most four times
+the cheapest fine path before shortening, found with a fraction of the expansions. Any path is
 found where one exists, so completeness is unchanged."""
 
 
@@ -212,10 +212,11 @@ def _fine_plan(
     near = occupancy.index.near_point(position, zones_max)
     distance = np.linalg.norm(occupancy.index.centres_m[near] - position, axis=1)
     with np.errstate(invalid="ignore"):
-        holding = near[distance < zones[near]]
+        inside = distance < zones[near]
+    holding = near[inside]
     if holding.size:
         zones = zones.copy()
-        zones[holding] = distance[distance < occupancy.zone_radii[near]] - _SHRINK_M
+        zones[holding] = distance[inside] - _SHRINK_M
     # the fine cells' own rule (``Occupancy.refined``), tested at the 27 cells around the drone
     # before the fine grid is brought up to date: a drone that cannot join the lattice costs none
     nodes = np.sqrt(zones * zones + grid.margin_m**2)
@@ -334,8 +335,6 @@ def _first_cells(
     avoid: tuple[np.ndarray, np.ndarray],
     zones_m: np.ndarray | None,
     zones_max_m: float,
-    *,
-    bodies: tuple[np.ndarray, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Cells a drone in a blocked cell may head for first, with their distances in metres.
 
@@ -345,17 +344,15 @@ def _first_cells(
     and, when ``zones_m`` (clearance + radius per object) is given, into no believed zone
     either (``zones_max_m``: at least every finite one of them). The segments are at most
     three half cell diagonals long, so only the objects whose centres lie within that plus the
-    largest radius of the drone are tested: no other can be entered. ``bodies`` are the body
-    radii to keep and an upper bound on them (default: the occupancy's own; a fine lattice
-    has none of its own).
+    largest radius of the drone are tested: no other can be entered.
     """
     grid = occupancy.grid
     position = np.asarray(position_m, dtype=np.float64)
-    radii, bodies_max = bodies or (occupancy.body_radii, occupancy.max_body_radius_m)
-    reach = 3.0 * grid.margin_m + max(bodies_max, zones_max_m)
+    reach = 3.0 * grid.margin_m + max(occupancy.max_body_radius_m, zones_max_m)
     return _first_cells_near(
         position, np.array(grid.cell_of(position), dtype=np.int64), float(grid.cell_m),
-        avoid[0], avoid[1], np.array(grid.shape, dtype=np.int64), False, _NO_ZONES, radii,
+        avoid[0], avoid[1], np.array(grid.shape, dtype=np.int64), False, _NO_ZONES,
+        occupancy.body_radii,
         _NO_ZONES if zones_m is None else zones_m, zones_m is not None, occupancy.index.arrays,
         reach,
     )  # fmt: skip
