@@ -129,6 +129,9 @@ class Occupancy:
         self._index = index
         self._fine: dict[float, Occupancy] = {}  # by cell edge
         self._pending: dict[float, dict[int, None]] = {}  # spheres changed since, by cell edge
+        # by cell edge, the last fine search of this belief that found nothing, kept for the
+        # planner (``navsim.planner.plan.DeadEnd``): what it proves outlives later changes
+        self.dead_ends: dict[float, object] = {}
 
     @property
     def ways_out_made(self) -> bool:

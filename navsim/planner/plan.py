@@ -11,7 +11,14 @@ import numpy as np
 
 from navsim.geometry import segment_clearance_among, segment_deepening_among
 from navsim.planner.grid import FINE_MAX_CELLS, Occupancy, VoxelGrid
-from navsim.planner.search import PlanResult, astar, escape, plan_through
+from navsim.planner.search import (
+    PlanResult,
+    Reached,
+    astar,
+    escape,
+    plan_through,
+    plan_through_or_reached,
+)
 from navsim.planner.shorten import blocked_lead, shorten_path
 from navsim.spatial import near_point, near_segment
 
@@ -228,12 +235,20 @@ def _fine_plan(
     )  # fmt: skip
     if not len(sources):
         return None
+    aim = (*(float(x) for x in goal), float(goal_radius_m))
+    dead_end = occupancy.dead_ends.get(cell_m)
+    if dead_end is not None and dead_end.still_closed(nodes, sources, aim):
+        return None
     fine = occupancy.refined(cell_m)
     goal_cells = goal_region(fine.grid, goal, goal_radius_m)
     with fine.replaced(holding, nodes[holding]):
-        result = plan_through(fine.counts, sources, costs, goal_cells, cell_m=cell_m,
-                              max_expansions=max_expansions, greed=FINE_GREED)  # fmt: skip
+        result, reached = plan_through_or_reached(
+            fine.counts, sources, costs, goal_cells, cell_m=cell_m,
+            max_expansions=max_expansions, greed=FINE_GREED,
+        )  # fmt: skip
     if result is None:
+        if reached is not None:
+            occupancy.dead_ends[cell_m] = DeadEnd(reached, nodes, aim)
         return None
     points = np.vstack([position, fine.grid.centres_of(result.path)])
     # on to the goal point where that keeps the zones; else the chain ends at its goal cell's
@@ -244,6 +259,36 @@ def _fine_plan(
     waypoints = shorten_path(points, centres_m, roomy, index=occupancy.index,
                              reach_m=zones_max + allowance_m, box_m=occupancy.box_m)  # fmt: skip
     return Plan(waypoints_m=waypoints, grid=result, guard_zones=True, soft_zones=holding)
+
+
+@dataclass(frozen=True)
+class DeadEnd:
+    """A fine search that ran out of cells: no fine path leaves the region it reached.
+
+    Blocking on a lattice only grows with the radii (a cell is blocked where its centre lies
+    within some sphere's node radius), so while no node radius has shrunk, no sphere has gone
+    and every source lies in the region reached, a new search from those sources reaches a
+    part of that region and no goal cell: it finds nothing either, and need not be run
+    (``still_closed``). The region is read from the search's workspace (``Reached``), so the
+    shortcut lapses at the next search on that lattice's size anywhere in the process.
+
+    Attributes:
+        reached: the cells the search expanded.
+        nodes: (N,) the node radius of every sphere it searched under (NaN: none), metres.
+        aim: the goal point and goal radius it searched for.
+    """
+
+    reached: Reached
+    nodes: np.ndarray
+    aim: tuple[float, ...]
+
+    def still_closed(self, nodes: np.ndarray, sources: np.ndarray, aim: tuple[float, ...]) -> bool:
+        """True when a search under ``nodes`` from ``sources`` to ``aim`` must find no path."""
+        if aim != self.aim or nodes.shape != self.nodes.shape:
+            return False
+        with np.errstate(invalid="ignore"):
+            kept = np.isnan(self.nodes) | (nodes >= self.nodes)
+        return bool(kept.all()) and self.reached.holds(sources)
 
 
 _SHRINK_M = 1e-6

@@ -550,6 +550,33 @@ def astar(
     return rest if lead is None else lead.followed_by(rest)
 
 
+@dataclass(frozen=True)
+class Reached:
+    """Every cell a search reached when it ran out of cells without finding a goal.
+
+    A search that empties its heap has expanded the whole of the free region connected to its
+    sources (the cells of their 26-connected components): none of them is a goal. The cells
+    are read from the search's own workspace, so the handle holds only until the next search
+    on a grid of the same size in this process overwrites it (``valid``): nothing is copied.
+    """
+
+    _workspace: _Workspace
+    _call: int
+    shape: tuple[int, int, int]
+
+    @property
+    def valid(self) -> bool:
+        """No later search on a grid of this size has overwritten the reached cells."""
+        return self._workspace.call == self._call
+
+    def holds(self, cells: np.ndarray) -> bool:
+        """True while ``valid`` when every one of the (K, 3) ``cells`` was reached."""
+        if not self.valid:
+            return False
+        flat = _flat_many(cells, self.shape, "reached")
+        return bool(np.all(self._workspace.closed[flat] == self._call))
+
+
 def plan_through(
     blocked: np.ndarray,
     sources: np.ndarray,
@@ -586,22 +613,46 @@ def plan_through(
         The path (``escape_cells`` counts its blocked leading cells) with its true length in
         metres, or None when no free cell reachable this way connects to a goal.
     """
+    return plan_through_or_reached(
+        blocked, sources, source_costs, goal, cell_m=cell_m, avoid=avoid,
+        escape_weight=escape_weight, max_expansions=max_expansions, greed=greed,
+    )[0]  # fmt: skip
+
+
+def plan_through_or_reached(
+    blocked: np.ndarray,
+    sources: np.ndarray,
+    source_costs: np.ndarray,
+    goal: np.ndarray,
+    *,
+    cell_m: float = 1.0,
+    avoid: np.ndarray | tuple[np.ndarray, np.ndarray] | None = None,
+    escape_weight: float = 1.0,
+    max_expansions: int | None = None,
+    greed: float = 1.0,
+) -> tuple[PlanResult | None, Reached | None]:
+    """``plan_through``, and where it finds nothing by running out of cells, what it reached.
+
+    The second item is None unless the search ran and emptied its heap within its budget (a
+    search cut short by ``max_expansions``, or one with no free goal cell, proves nothing).
+    """
     blocked = _check_grid(blocked)
     shape = blocked.shape
     flat_sources = _flat_many(sources, shape, "source")
     goals = _free_goals(blocked, goal)
     if goals.size == 0:
-        return None
+        return None, None
     keep_out, keep_out_too = _avoid_masks(avoid, shape)
     budget = blocked.size if max_expansions is None else int(max_expansions)
     ws = _workspace(blocked.size)
+    call = ws.next_call()
     end, _, used = _search(
         blocked, keep_out, keep_out_too, float(escape_weight), float(greed), flat_sources,
         np.asarray(source_costs, dtype=np.float64) / cell_m, goals, _OFFSETS, _STEP_COSTS,
-        budget, *ws.arrays(), ws.next_call(),
+        budget, *ws.arrays(), call,
     )  # fmt: skip
     if end < 0:
-        return None
+        return None, (Reached(ws, call, shape) if used < budget else None)
     flat_path = _trace(ws.parent, end)
     path = _cells(flat_path, shape)
     steps = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
@@ -612,4 +663,4 @@ def plan_through(
         cost=offset + float(steps) * cell_m,
         expansions=used,
         escape_cells=int(np.argmin(inside)) if not inside.all() else len(inside),
-    )
+    ), None
