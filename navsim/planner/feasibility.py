@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from navsim.planner.check.space import TOLERANCE_M, FreeSpace
-from navsim.planner.grid import FINE_MAX_CELLS, _add_ball
+from navsim.planner.grid import FINE_MAX_CELLS, _add_ball_quiet
 from navsim.planner.search import plan_through
 from navsim.planner.shorten import shorten_path
 
@@ -324,7 +324,7 @@ def _near_cells(shape, cell, centres, radii) -> np.ndarray:
     """Cells whose centres lie within (<=) the radius of some sphere (the occupancy's rule)."""
     counts = np.zeros(shape, dtype=np.uint32)
     for (x, y, z), r in zip(centres, radii):
-        _add_ball(counts, x, y, z, r, 1, cell)
+        _add_ball_quiet(counts, x, y, z, r, 1, cell)
     return counts > 0
 
 

@@ -108,12 +108,20 @@ class Occupancy:
         grid: the voxel grid.
         centres_m: (N, 3) sphere centres; their number and positions never change.
         index: their spatial index (``navsim.spatial``), where the caller has one.
+        reports_flips: whether ``set`` tells if a cell flipped (False: it always says no, and
+            costs less: a fine lattice's flips concern no one).
     """
 
     def __init__(
-        self, grid: VoxelGrid, centres_m: np.ndarray, index: SphereIndex | None = None
+        self,
+        grid: VoxelGrid,
+        centres_m: np.ndarray,
+        index: SphereIndex | None = None,
+        *,
+        reports_flips: bool = True,
     ) -> None:
         self.grid = grid
+        self._reports_flips = reports_flips
         self._centres = np.ascontiguousarray(centres_m, dtype=np.float64).reshape(-1, 3)
         n = len(self._centres)
         self._dtype = count_dtype(n)
@@ -187,7 +195,8 @@ class Occupancy:
         """
         fine, pending = self._fine.get(cell_m), self._pending.get(cell_m)
         if fine is None:
-            fine = Occupancy(VoxelGrid(self.grid.size_m, cell_m), self._centres, self._index)
+            fine = Occupancy(VoxelGrid(self.grid.size_m, cell_m), self._centres, self._index,
+                             reports_flips=False)  # fmt: skip
             held = np.flatnonzero(~np.isnan(self._blocking_radius))
             fine.set(held, self._fine_radii(self._blocking_radius[held], fine.grid))
             self._fine[cell_m] = fine
@@ -336,6 +345,7 @@ class Occupancy:
             self.grid.cell_m,
             self.box_m,
             extremes,
+            self._reports_flips,
         )
         self.max_blocking_radius_m, self.max_body_radius_m = float(extremes[0]), float(extremes[1])
         for pending in self._pending.values():
@@ -356,9 +366,20 @@ class Occupancy:
 def _add_ball(counts, cx, cy, cz, radius, delta, cell):
     """Add ``delta`` to every cell whose centre lies within ``radius`` of (cx, cy, cz).
 
-    Only the sphere's bounding box is visited. Returns True when a cell changed between zero
-    and non-zero.
+    Only the sphere's bounding box is visited, one z column at a time. Returns True when a
+    cell changed between zero and non-zero.
     """
+    return _ball(counts, cx, cy, cz, radius, delta, cell, True)
+
+
+@numba.njit(cache=True)
+def _add_ball_quiet(counts, cx, cy, cz, radius, delta, cell):
+    """``_add_ball`` without telling whether a cell flipped (it always returns False)."""
+    return _ball(counts, cx, cy, cz, radius, delta, cell, False)
+
+
+@numba.njit(cache=True, inline="always")
+def _ball(counts, cx, cy, cz, radius, delta, cell, flips):
     nx, ny, nz = counts.shape
     x0 = max(0, math.ceil((cx - radius) / cell - 0.5))
     x1 = min(nx - 1, math.floor((cx + radius) / cell - 0.5))
@@ -372,23 +393,54 @@ def _add_ball(counts, cx, cy, cz, radius, delta, cell):
         dx = (ix + 0.5) * cell - cx
         for iy in range(y0, y1 + 1):
             dy = (iy + 0.5) * cell - cy
-            for iz in range(z0, z1 + 1):
-                dz = (iz + 0.5) * cell - cz
-                if dx * dx + dy * dy + dz * dz <= r2:
+            across = dx * dx + dy * dy
+            if across > r2:
+                continue
+            lo, hi = _column(across, cz, r2, cell, z0, z1)
+            if flips:
+                for iz in range(lo, hi + 1):
                     before = counts[ix, iy, iz] > 0
                     counts[ix, iy, iz] += delta
                     if before != (counts[ix, iy, iz] > 0):
                         flipped = True
+            else:
+                for iz in range(lo, hi + 1):
+                    counts[ix, iy, iz] += delta
     return flipped
+
+
+@numba.njit(cache=True, inline="always")
+def _within(across, iz, cz, r2, cell):
+    """The ball's rule for cell iz of a column: its centre within the radius (r2 = radius^2)."""
+    dz = (iz + 0.5) * cell - cz
+    return across + dz * dz <= r2
+
+
+@numba.njit(cache=True, inline="always")
+def _column(across, cz, r2, cell, z0, z1):
+    """The cells (lo .. hi) of a z column inside the ball, exactly those of ``_within``.
+
+    The half chord sqrt(r^2 - across) gives the ends up to a rounding, far less than a cell:
+    from one cell beyond each, the ends move in to where the rule holds. It holds on one run
+    of cells (the rounded dz grows with iz, the rounded sum with |dz|), so those are its ends.
+    """
+    half = math.sqrt(r2 - across)
+    lo = max(z0, math.ceil((cz - half) / cell - 0.5) - 1)
+    hi = min(z1, math.floor((cz + half) / cell - 0.5) + 1)
+    while lo <= hi and not _within(across, lo, cz, r2, cell):
+        lo += 1
+    while hi >= lo and not _within(across, hi, cz, r2, cell):
+        hi -= 1
+    return lo, hi
 
 
 @numba.njit(cache=True)
 def _set_many(counts, cores, body_counts, made, centres, blocking, body_radius, indices,
-              new_blocking, new_body, half, margin, cell, box, extremes):  # fmt: skip
+              new_blocking, new_body, half, margin, cell, box, extremes, flips):  # fmt: skip
     """``Occupancy.set`` in one call; True if a blocked cell flipped.
 
     Per sphere in order, its old balls are taken out and its new ones added (cores and bodies
-    only where ``made``).
+    only where ``made``). Without ``flips`` it never says a cell flipped, and costs less.
 
     ``box`` (low and high corners) grows to hold every blocking sphere set, ``extremes``
     (largest blocking radius, largest body radius) to hold their radii.
@@ -400,15 +452,19 @@ def _set_many(counts, cores, body_counts, made, centres, blocking, body_radius, 
         old, radius = blocking[i], new_blocking[k]
         if not (old == radius or (old != old and radius != radius)):
             if old == old:
-                if old >= 0:
+                if old >= 0 and flips:
                     flipped |= _add_ball(counts, cx, cy, cz, old, -1, cell)
+                elif old >= 0:
+                    _add_ball_quiet(counts, cx, cy, cz, old, -1, cell)
                 if made and old - half >= 0:
-                    _add_ball(cores, cx, cy, cz, old - half, -1, cell)
+                    _add_ball_quiet(cores, cx, cy, cz, old - half, -1, cell)
             if radius == radius:
-                if radius >= 0:
+                if radius >= 0 and flips:
                     flipped |= _add_ball(counts, cx, cy, cz, radius, 1, cell)
+                elif radius >= 0:
+                    _add_ball_quiet(counts, cx, cy, cz, radius, 1, cell)
                 if made and radius - half >= 0:
-                    _add_ball(cores, cx, cy, cz, radius - half, 1, cell)
+                    _add_ball_quiet(cores, cx, cy, cz, radius - half, 1, cell)
                 extremes[0] = max(extremes[0], radius)
                 for j in range(3):
                     box[0, j] = min(box[0, j], centres[i, j] - radius)
@@ -419,10 +475,10 @@ def _set_many(counts, cores, body_counts, made, centres, blocking, body_radius, 
             if made:
                 if old_body == old_body:
                     reach = math.sqrt(old_body * old_body + margin * margin)
-                    _add_ball(body_counts, cx, cy, cz, reach, -1, cell)
+                    _add_ball_quiet(body_counts, cx, cy, cz, reach, -1, cell)
                 if body == body:
                     reach = math.sqrt(body * body + margin * margin)
-                    _add_ball(body_counts, cx, cy, cz, reach, 1, cell)
+                    _add_ball_quiet(body_counts, cx, cy, cz, reach, 1, cell)
             if body == body:
                 extremes[1] = max(extremes[1], body)
             body_radius[i] = body

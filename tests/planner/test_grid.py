@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from navsim.planner.grid import Occupancy, VoxelGrid, lazy_zeros
+from navsim.planner.grid import Occupancy, VoxelGrid, _add_ball, _add_ball_quiet, lazy_zeros
 
 
 def brute_force_blocked(grid, centres, radii):
@@ -17,6 +17,38 @@ def brute_force_blocked(grid, centres, radii):
         if not np.isnan(r):
             blocked |= np.linalg.norm(points - c, axis=-1) <= r
     return blocked
+
+
+def centres_within(shape, centre, radius, cell):
+    """The ball's rule per cell, in the same floating-point steps: (dx^2 + dy^2) + dz^2 <= r^2."""
+    d = [(np.arange(n) + 0.5) * cell - c for n, c in zip(shape, centre)]
+    across = d[0][:, None, None] * d[0][:, None, None] + d[1][None, :, None] * d[1][None, :, None]
+    return across + d[2][None, None, :] * d[2][None, None, :] <= radius * radius
+
+
+@pytest.mark.parametrize("cell", [0.3, 0.5, 2.0])
+def test_a_ball_marks_exactly_the_cells_whose_centres_it_holds(cell):
+    rng = np.random.default_rng(11)
+    shape = (36, 30, 20)
+    for k in range(300):
+        if k % 2:  # on the lattice: centres on cell centres or faces, radii at cell distances
+            centre = [
+                (rng.integers(-2, n + 2) + rng.choice([0.0, 0.25, 0.5])) * cell for n in shape
+            ]
+            radius = (
+                cell * math.sqrt(rng.integers(0, 200)) * rng.choice([1.0, 1 + 2e-16, 1 - 2e-16])
+            )
+        else:
+            centre = [rng.uniform(-3.0, n * cell + 3.0) for n in shape]
+            radius = rng.uniform(0.0, 12.0)
+        counts = np.zeros(shape, dtype=np.uint16)
+        flipped = _add_ball(counts, *centre, radius, 1, cell)
+        expected = centres_within(shape, centre, radius, cell)
+        np.testing.assert_array_equal(counts, expected.astype(np.uint16))
+        assert flipped == bool(expected.any())
+        quiet = np.zeros(shape, dtype=np.uint16)
+        assert not _add_ball_quiet(quiet, *centre, radius, 1, cell)
+        np.testing.assert_array_equal(quiet, counts)
 
 
 def test_paper_grid_shape_and_margin():
