@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -191,6 +192,10 @@ class Episode:
         world: a prepared world to fly instead of the generated one (tests, hand-built maps).
         sensor: what observes the world (default: ``LabelSensor``).
         belief: what the labels make of it (default: ``VoxelBelief``).
+
+    Raises:
+        TypeError: an argument of the wrong type; ValueError: ``n_objects`` or ``seed`` < 0
+            (the message names the argument; nothing is built).
     """
 
     def __init__(
@@ -205,6 +210,22 @@ class Episode:
         sensor: Sensor | None = None,
         belief: Belief | None = None,
     ) -> None:
+        for name, value, kind in (
+            ("scenario", scenario, Scenario),
+            ("agent", agent, Agent),
+            ("trace", trace, (Trace, type(None))),
+            ("world", world, (World, type(None))),
+        ):
+            if not isinstance(value, kind):
+                what = getattr(kind, "__name__", None) or f"{kind[0].__name__} or None"
+                raise TypeError(f"{name} must be a {what}, got {type(value).__name__}")
+        for name, value in (("n_objects", n_objects), ("seed", seed)):
+            if not isinstance(value, numbers.Integral) or isinstance(value, (bool, np.bool_)):
+                raise TypeError(
+                    f"{name} must be an integer >= 0, got {type(value).__name__} {value!r}"
+                )
+            if value < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
         self.wall_start = time.perf_counter()
         self.scenario, self.agent = scenario, agent
         self.n_objects, self.seed = n_objects, seed
@@ -645,7 +666,19 @@ def run_episode(
 
     Returns:
         The episode record; identical for identical inputs.
+
+    Raises:
+        TypeError: an argument of the wrong type; ValueError: ``n_objects`` or ``seed`` < 0
+            (the message names the argument; raised before any work, by ``Episode``).
     """
+    for name, value, what in (
+        ("planner", planner, "plan"),
+        ("controller", controller, "command"),
+        ("on_plan", on_plan, "__call__"),
+    ):
+        if value is not None and not callable(getattr(value, what, None)):
+            needs = "callable" if what == "__call__" else f"a {name} (with a {what} method)"
+            raise TypeError(f"{name} must be None or {needs}, got {type(value).__name__}")
     episode = Episode(scenario, agent, n_objects=n_objects, seed=seed, trace=trace, world=world)
     pilot = Autopilot(episode, planner=planner, controller=controller, on_plan=on_plan)
     while not episode.done:

@@ -7,7 +7,8 @@ of ``make`` is optional (the paper scenario, the oracle, N = 30).
 
 - **Action**: the acceleration to hold over one control step (m/s^2), clipped to the drone's
   limits: |a| <= ``drone.max_accel_mps2``, and scaled so that |v| <= ``drone.max_speed_mps``
-  after the step. A drone at rest given exactly zero stays where it is.
+  after the step. A drone at rest given exactly zero stays where it is. An action not of shape
+  (3,), or NaN or infinite, is refused (ValueError), not clipped to something.
 - **Observation** (a ``Dict``): ``state`` (position m, velocity m/s), ``goal`` (m), and the
   agent's belief, as ``observation="objects"`` (default): every object in world order with
   its centre and radius (``objects``, zeros where never observed), its believed label
@@ -27,7 +28,10 @@ of ``make`` is optional (the paper scenario, the oracle, N = 30).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import os
+from dataclasses import dataclass, fields
+from numbers import Integral, Real
 from pathlib import Path
 
 import gymnasium
@@ -39,6 +43,8 @@ from navsim.agents import Agent, resolve_agent
 from navsim.config import Scenario
 from navsim.dynamics import clip_norm
 from navsim.episode import Episode
+from navsim.perception.files import ModelFileError
+from navsim.study.budget import MAX_OBJECTS
 from navsim.study.scenario import DEFAULT_SCENARIO, load_scenario
 
 OBSERVATIONS = ("objects", "occupancy")
@@ -56,6 +62,48 @@ class Reward:
     collision_penalty: float = 100.0  # once, at a collision
     goal_bonus: float = 10.0  # once, at the goal
 
+    def __post_init__(self) -> None:
+        """Refuse a weight that is not a finite number: NaN would poison every return."""
+        for weight in fields(self):
+            value = getattr(self, weight.name)
+            if isinstance(value, bool) or not isinstance(value, Real):
+                raise TypeError(
+                    f"reward weight {weight.name} must be a number, got {type(value).__name__}"
+                )
+            if not math.isfinite(value):
+                raise ValueError(f"reward weight {weight.name} must be finite, got {value!r}")
+
+
+def _is_int(value: object) -> bool:
+    """An integer (Python's or NumPy's), not a bool."""
+    return isinstance(value, Integral) and not isinstance(value, (bool, np.bool_))
+
+
+def _resolve(agent: str | os.PathLike | Agent, agents: dict[str, Agent]) -> Agent:
+    """``agent`` as an Agent: itself, an agent of the scenario file, or a perception model."""
+    if isinstance(agent, Agent):
+        return agent
+    if isinstance(agent, os.PathLike):
+        agent = os.fspath(agent)
+    if not isinstance(agent, str):
+        raise TypeError(
+            "agent must be an Agent, a perception model name or a model file's path, got "
+            f"{type(agent).__name__}"
+        )
+    if agent in agents:
+        return agents[agent]
+    try:
+        return resolve_agent(agent)
+    except ModelFileError as exc:
+        raise ValueError(f"agent {agent!r}: {'; '.join(exc.messages)}") from None
+    except ValueError as exc:
+        if not agents:
+            raise
+        raise ValueError(
+            f"agent {agent!r} is no agent of the scenario file ({', '.join(agents)}) "
+            f"and no perception model: {exc}"
+        ) from None
+
 
 class NavigateEnv(gymnasium.Env):
     """Fly one mission per episode through navsim's world, belief and scorer.
@@ -64,9 +112,15 @@ class NavigateEnv(gymnasium.Env):
         scenario: a ``Scenario``, or a scenario file's path (default: the shipped paper.toml).
         agent: an agent of that scenario file, or a perception model name or path (default:
             the oracle).
-        n_objects: N, the objects of each world (default: 30).
+        n_objects: N, the objects of each world (default: 30), from 1 to
+            ``navsim.study.budget.MAX_OBJECTS`` (the most ``navsim run`` starts unasked).
         observation: ``"objects"`` (default) or ``"occupancy"``.
         reward: the reward's weights (default: ``Reward()``).
+
+    Raises:
+        TypeError: an argument of the wrong type (the message names it).
+        ValueError: a value out of range, an unknown agent or observation (named likewise);
+            ``ScenarioError`` (a ValueError) for a scenario file that cannot be used.
     """
 
     metadata = {"render_modes": []}
@@ -80,18 +134,35 @@ class NavigateEnv(gymnasium.Env):
         reward: Reward | None = None,
     ) -> None:
         super().__init__()
+        if not isinstance(scenario, (Scenario, str, os.PathLike, type(None))):
+            raise TypeError(
+                "scenario must be a Scenario, a scenario file's path or None, got "
+                f"{type(scenario).__name__}"
+            )
+        if not _is_int(n_objects):
+            raise TypeError(f"n_objects must be an integer, got {type(n_objects).__name__}")
+        if not 1 <= n_objects <= MAX_OBJECTS:
+            raise ValueError(
+                f"n_objects must be from 1 to {MAX_OBJECTS:,} (navsim.study.budget.MAX_OBJECTS, "
+                f"the most navsim run starts without --allow-large), got {n_objects!r}"
+            )
+        n_objects = int(n_objects)  # a NumPy integer too
+        if not isinstance(observation, str):
+            raise TypeError(
+                f"observation must be one of {OBSERVATIONS}, got {type(observation).__name__}"
+            )
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {observation!r}")
+        if reward is not None and not isinstance(reward, Reward):
+            raise TypeError(
+                f"reward must be a navsim.gym.Reward or None, got {type(reward).__name__}"
+            )
         agents: dict[str, Agent] = {}
         if not isinstance(scenario, Scenario):
             spec = load_scenario(DEFAULT_SCENARIO if scenario is None else scenario)
             scenario, agents = spec.scenario, spec.agents
-        if observation not in OBSERVATIONS:
-            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {observation!r}")
-        if not isinstance(n_objects, int) or n_objects < 1:
-            raise ValueError(f"n_objects must be an integer >= 1, got {n_objects!r}")
         self.scenario = scenario
-        self.agent = (
-            agent if isinstance(agent, Agent) else agents.get(agent) or resolve_agent(agent)
-        )
+        self.agent = _resolve(agent, agents)
         self.n_objects = n_objects
         self.observation = observation
         self.reward_weights = reward or Reward()
@@ -122,7 +193,20 @@ class NavigateEnv(gymnasium.Env):
         )
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start the mission in the world of ``seed`` (one drawn from the env's stream if None)."""
+        """Start the mission in the world of ``seed`` (one drawn from the env's stream if None).
+
+        Raises:
+            TypeError: ``seed`` is not an integer or None, ``options`` not a dict or None.
+            ValueError: ``seed`` is negative.
+        """
+        if seed is not None:
+            if not _is_int(seed):
+                raise TypeError(f"seed must be an integer >= 0 or None, got {type(seed).__name__}")
+            if seed < 0:
+                raise ValueError(f"seed must be an integer >= 0 or None, got {seed!r}")
+            seed = int(seed)
+        if options is not None and not isinstance(options, dict):
+            raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
         super().reset(seed=seed)
         del options
         episode_seed = int(self.np_random.integers(0, 2**31 - 1)) if seed is None else int(seed)
@@ -134,12 +218,32 @@ class NavigateEnv(gymnasium.Env):
         return self._observe(), {"seed": episode_seed}
 
     def step(self, action):
-        """Hold ``action`` (clipped to the limits) for one control step."""
+        """Hold ``action`` (clipped to the limits) for one control step.
+
+        Raises:
+            TypeError: ``action`` is not numbers.
+            ValueError: ``action`` is not of shape (3,), or not finite (NaN or infinite is
+                refused, not clipped to something).
+            RuntimeError: the episode has ended, or none was started (``reset``).
+        """
         episode = self.episode
         if episode is None or episode.done:
             raise RuntimeError("step() after the episode ended: call reset() first")
         drone = self.scenario.drone
-        accel = np.asarray(action, dtype=np.float64).reshape(3)
+        try:
+            accel = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(
+                f"action must be 3 numbers (an acceleration in m/s^2), got {type(action).__name__}"
+            ) from None
+        if accel.shape != (3,):
+            raise ValueError(
+                f"action must be of shape (3,) (an acceleration in m/s^2), got shape {accel.shape}"
+            )
+        if not np.isfinite(accel).all():
+            raise ValueError(
+                f"action must be finite (an acceleration in m/s^2), got {accel.tolist()}"
+            )
         # a command already within the limits (up to rounding) is held as given
         if float(accel @ accel) > (drone.max_accel_mps2 * (1 + _SLACK)) ** 2:
             accel = clip_norm(accel, drone.max_accel_mps2)

@@ -7,13 +7,17 @@ that wrote the rows (``code_version``: the package version, and the git commit w
 from a checkout), package versions and start/end times. A folder holding another scenario's
 results is refused, and so is one written by another navsim version, unless every row is
 recomputed (``recompute``): results of two code versions never mix in one folder.
+A store that cannot be opened, lacks a table or a column, or holds a row that does not parse is
+refused (``DamagedStore``) before anything reads its rows or writes to it, and left as it was.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sqlite3
+import stat
 import subprocess
 import typing
 from datetime import UTC, datetime
@@ -76,6 +80,54 @@ class VersionMismatch(StoreMismatch):
     """The output folder's rows were written by another navsim version."""
 
 
+class DamagedStore(StoreMismatch):
+    """The folder's store cannot be opened, or lacks a table or column, or a row does not parse.
+
+    Raised before anything is read from its rows or written to it; the message is one line
+    naming the file and what is wrong.
+    """
+
+
+_NOT_NULL = frozenset(("agent", "model", "n_objects", "seed", "status"))
+"""Columns every row fills, error rows included (``sweep._cell_key`` and the status)."""
+
+
+def _column_checks() -> list[tuple[str, str, str]]:
+    """(column, SQL condition that a bad value meets, what the column holds) per check.
+
+    An error row holds only its key, status and error: the record columns may be NULL there.
+    A ``float`` record column may be NULL in any row, as SQLite stores NaN as NULL.
+    """
+    hints = typing.get_type_hints(EpisodeResult)
+    optional = {name for name, hint in hints.items() if type(None) in typing.get_args(hint)}
+    kinds = {
+        "INTEGER": ("'integer'", "an integer"),
+        "REAL": ("'real', 'integer'", "a number"),
+        "TEXT": ("'text'", "text"),
+    }
+    checks = [
+        ("status", "status IS NULL OR status NOT IN ('ok', 'error')", "'ok' or 'error'"),
+        ("scenario_hash", "typeof(scenario_hash) != 'text'", "text"),
+    ]
+    for name, sql_type in RECORD_COLUMNS + EXTRA_COLUMNS:
+        what = "a boolean" if name in _BOOL_COLUMNS else kinds[sql_type][1]
+        if name in _NOT_NULL:
+            checks.append((name, f"{name} IS NULL", f"{what} in every row"))
+        elif name in hints and name not in optional and hints[name] is not float:
+            checks.append((name, f"{name} IS NULL AND status = 'ok'", f"{what} in an ok row"))
+        if name in _BOOL_COLUMNS:
+            condition = f"typeof({name}) NOT IN ('integer', 'null') OR {name} NOT IN (0, 1)"
+            checks.append((name, condition, "0 or 1 (a boolean)"))
+        else:
+            types, what = kinds[sql_type]
+            checks.append((name, f"typeof({name}) NOT IN ({types}, 'null')", what))
+    checks += [(name, f"{name} < 0", "an integer >= 0") for name in ("n_objects", "seed")]
+    return checks
+
+
+_CHECKS = _column_checks()
+
+
 @lru_cache(maxsize=1)
 def git_commit() -> str | None:
     """The commit of the git checkout navsim is imported from; None for an installed copy.
@@ -105,30 +157,140 @@ def code_version() -> str:
     return navsim.__version__ if commit is None else f"{navsim.__version__}+git.{commit[:12]}"
 
 
-def read_manifest(folder: str | Path) -> dict[str, str] | None:
-    """The manifest of the store in ``folder``, read without changing anything.
-
-    Returns None where there is no store, an empty dict for a store without a manifest.
+def _store_file(folder: str | Path) -> Path | None:
+    """``folder``'s ``results.sqlite``; None where there is none.
 
     Raises:
-        StoreMismatch: the folder's ``results.sqlite`` is not a navsim results store.
+        DamagedStore: it is there but is no file that can be opened (a folder, a broken link,
+            a folder that cannot be searched).
     """
     path = Path(folder) / DB_NAME
-    if not path.is_file():
+    try:
+        mode = os.stat(path).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        if os.path.lexists(path):
+            raise DamagedStore(f"{path}: cannot be opened (a link to nothing)") from None
+        return None
+    except OSError as exc:
+        raise DamagedStore(f"{path}: cannot be opened ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "not a regular file"
+        raise DamagedStore(f"{path}: cannot be opened ({kind}, not a database file)")
+    return path
+
+
+def _sqlite_problem(path: Path, exc: sqlite3.Error) -> StoreMismatch:
+    """The one-line refusal for a SQLite error met while reading ``path``."""
+    if isinstance(exc, sqlite3.OperationalError):  # the file is fine, opening it failed
+        return DamagedStore(f"{path}: cannot be read ({exc})")
+    return StoreMismatch(f"{path}: not a navsim results store ({exc})")
+
+
+def _manifest(db: sqlite3.Connection, path: Path) -> dict[str, str] | None:
+    """The manifest of an open store, its tables and columns checked; None if not set up."""
+    tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    if not tables & {"episodes", "manifest"}:
+        return None  # a database navsim has not set up yet
+    for table in ("episodes", "manifest"):
+        if table not in tables:
+            raise DamagedStore(f"{path}: damaged results store: it has no {table} table")
+    wanted = {
+        "episodes": ["scenario_hash"] + [name for name, _ in RECORD_COLUMNS + EXTRA_COLUMNS],
+        "manifest": ["key", "value"],
+    }
+    for table, names in wanted.items():
+        held = {row[1] for row in db.execute(f"PRAGMA table_info({table})")}
+        missing = [name for name in names if name not in held]
+        if missing:
+            raise DamagedStore(
+                f"{path}: damaged results store: its {table} table has no column "
+                f"{', '.join(missing)} (edited, or written by a navsim of another schema)"
+            )
+    return dict(db.execute("SELECT key, value FROM manifest").fetchall())
+
+
+def _check_rows(db: sqlite3.Connection, path: Path, scenario_hash: str | None) -> None:
+    """Refuse the first row a typed column of which does not parse; one query, one pass."""
+    checks = list(_CHECKS)
+    if scenario_hash is not None:
+        checks.append(("scenario_hash", "scenario_hash != ?", f"{scenario_hash[:12]}..."))
+    held = () if scenario_hash is None else (scenario_hash,)
+    where = " OR ".join(f"({condition})" for _, condition, _ in checks)
+    found = db.execute(f"SELECT rowid FROM episodes WHERE {where} LIMIT 1", held).fetchone()
+    if found is None:
+        return
+    cases = " ".join(f"WHEN {condition} THEN {i}" for i, (_, condition, _) in enumerate(checks))
+    rowid, agent, n_objects, seed, bad = db.execute(
+        f"SELECT rowid, agent, n_objects, seed, CASE {cases} END FROM episodes WHERE rowid = ?",
+        (*held, *found),
+    ).fetchone()
+    column, _, expected = checks[bad]
+    (value,) = db.execute(f"SELECT {column} FROM episodes WHERE rowid = ?", (rowid,)).fetchone()
+    shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+    if column == "scenario_hash" and scenario_hash is not None and isinstance(value, str):
+        raise DamagedStore(
+            f"{path}: damaged results store: row {rowid} (agent {agent!r}, N {n_objects}, "
+            f"seed {seed}) holds results of scenario hash {value[:12]!r}, its manifest's is "
+            f"{scenario_hash[:12]}"
+        )
+    raise DamagedStore(
+        f"{path}: damaged results store: row {rowid} (agent {agent!r}, N {n_objects}, seed "
+        f"{seed}): {column} holds {shown}, expected {expected}"
+    )
+
+
+def _inspect(folder: str | Path, *, rows: bool) -> dict[str, str] | None:
+    """Open the store in ``folder``, check it and read its manifest, changing nothing.
+
+    Returns None where there is no store, an empty dict for a database navsim has not set up
+    yet. With ``rows``, every row is checked too (one pass over the table).
+    """
+    path = _store_file(folder)
+    if path is None:
         return None
     try:
         # read-write, although it only reads: a read-only connection to a WAL store would leave
         # its -wal and -shm files behind, and a refusal must change nothing
         db = sqlite3.connect(path)
         try:
-            tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master")}
-            if "manifest" not in tables:
+            manifest = _manifest(db, path)
+            if manifest is None:
                 return {}
-            return dict(db.execute("SELECT key, value FROM manifest").fetchall())
+            if rows:
+                _check_rows(db, path, manifest.get("scenario_hash"))
+            return manifest
         finally:
             db.close()
     except sqlite3.Error as exc:
-        raise StoreMismatch(f"{path}: not a navsim results store ({exc})") from None
+        raise _sqlite_problem(path, exc) from None
+
+
+def read_manifest(folder: str | Path) -> dict[str, str] | None:
+    """The manifest of the store in ``folder``, read without changing anything.
+
+    Returns None where there is no store, an empty dict for a database that holds no navsim
+    tables yet. Its rows are not checked (``check_store`` does).
+
+    Raises:
+        StoreMismatch: the folder's ``results.sqlite`` is not a navsim results store.
+        DamagedStore: it cannot be opened, or lacks a table or a column.
+    """
+    return _inspect(folder, rows=False)
+
+
+def check_store(folder: str | Path) -> dict[str, str] | None:
+    """Check every table, column and row of the store in ``folder``; returns its manifest.
+
+    Reads only: a refused store is left byte for byte as it was. Returns None where there is
+    no store, an empty dict for a database that holds no navsim tables yet.
+
+    Raises:
+        StoreMismatch: the folder's ``results.sqlite`` is not a navsim results store.
+        DamagedStore: it cannot be opened, lacks a table or a column, or a row does not parse
+            (text in a number or boolean column, NULL where a value is required, a row of
+            another scenario than its manifest's).
+    """
+    return _inspect(folder, rows=True)
 
 
 def check_folder(
@@ -152,6 +314,8 @@ def check_folder(
     Raises:
         StoreMismatch: the folder's store holds results of another scenario, or its
             ``results.sqlite`` is not a navsim results store.
+        DamagedStore: the store cannot be opened, or lacks a table, a column, or a row of it
+            does not parse (``check_store``).
         VersionMismatch: its rows were written by another navsim version (and not
             ``recompute``).
     """
@@ -159,19 +323,23 @@ def check_folder(
     try:
         manifest = read_manifest(folder)
     except StoreMismatch as exc:
-        raise StoreMismatch(f"{exc}: choose another --out") from None
-    held = None if manifest is None else manifest.get("scenario_hash")
-    if held is None:
+        raise type(exc)(f"{exc}: choose another --out") from None
+    if manifest is None:
         return
-    if held != scenario_hash:
+    held = manifest.get("scenario_hash")
+    if held is not None and held != scenario_hash:
         raise StoreMismatch(
             f"{folder}: holds results of scenario {manifest.get('scenario_name')!r} "
             f"(hash {held[:12]}); this scenario's parameters or agents differ (hash "
             f"{scenario_hash[:12]}): choose another --out"
         )
+    try:  # then its rows, which not even ``recompute`` deletes unread
+        check_store(folder)
+    except StoreMismatch as exc:
+        raise type(exc)(f"{exc}: choose another --out") from None
     version = code_version() if version is None else version
     written_by = manifest.get("code_version", UNKNOWN_VERSION)
-    if written_by != version and not recompute:
+    if held is not None and written_by != version and not recompute:
         raise VersionMismatch(
             f"{folder}: its rows were written by navsim {written_by}, this is navsim {version}, "
             "and results of two versions do not mix: choose a new --out, or add --recompute "
@@ -202,8 +370,10 @@ def check_results_folder(folder: str | Path) -> None:
 
     Raises:
         StoreMismatch: no ``results.sqlite`` in ``folder``, or one that is not a navsim store.
+        DamagedStore: the store cannot be opened, or lacks a table, a column, or a row of it
+            does not parse (``check_store``).
     """
-    manifest = read_manifest(folder)
+    manifest = check_store(folder)
     if manifest is None:
         raise StoreMismatch(f"{folder}: no {DB_NAME} here (not a sweep folder)")
     if "scenario_hash" not in manifest:
@@ -244,7 +414,9 @@ class ResultStore:
 
     Raises:
         StoreMismatch: when the folder holds results of another scenario, or (without
-            ``recompute``) of another navsim version.
+            ``recompute``) of another navsim version, or a file that is not a navsim store.
+        DamagedStore: when its store cannot be opened, lacks a table or a column, or a row of
+            it does not parse; opened read-only, a store is checked and never changed.
     """
 
     def __init__(
@@ -260,11 +432,18 @@ class ResultStore:
     ) -> None:
         self.folder = Path(folder)
         self.path = self.folder / DB_NAME
-        if scenario_hash is None and not self.path.exists():
-            raise FileNotFoundError(f"{self.path}: no results store here")
-        if scenario_hash is not None:
-            version = code_version() if version is None else version
-            check_folder(self.folder, scenario_hash, version=version, recompute=recompute)
+        if scenario_hash is None:
+            if check_store(self.folder) is None:
+                raise FileNotFoundError(f"{self.path}: no results store here")
+            self._db = sqlite3.connect(self.path)  # read-write: see read_manifest
+            if not self._db.execute(
+                "SELECT 1 FROM sqlite_master WHERE name = 'episodes'"
+            ).fetchone():
+                self._db.close()
+                raise StoreMismatch(f"{self.path}: not a navsim results store (it has no tables)")
+            return
+        version = code_version() if version is None else version
+        check_folder(self.folder, scenario_hash, version=version, recompute=recompute)
         self.folder.mkdir(parents=True, exist_ok=True)
         self._db = sqlite3.connect(self.path)
         self._db.execute("PRAGMA journal_mode=WAL")
@@ -276,8 +455,6 @@ class ResultStore:
         )
         self._db.execute("CREATE TABLE IF NOT EXISTS manifest (key TEXT PRIMARY KEY, value TEXT)")
         self._db.commit()
-        if scenario_hash is None:
-            return
         if recompute:
             self._db.execute("DELETE FROM episodes")
             self._set_manifest(code_version=version, versions=json.dumps(package_versions()))

@@ -11,6 +11,8 @@ Seeds are paired: at a given (N, seed) every agent flies the same world.
 from __future__ import annotations
 
 import json
+import math
+import numbers
 import os
 import pickle
 import signal
@@ -189,7 +191,13 @@ def run_sweep(
             rows of another navsim version (nothing is written).
         BackendError: Dask is not installed or no scheduler answers at ``scheduler`` within
             ``DASK_CONNECT_TIMEOUT_S`` (nothing is written).
+        TypeError, ValueError: an argument of the wrong type or out of range; the message names
+            it (nothing is written).
     """
+    _check_sweep_arguments(
+        spec, folder, jobs, backend, scheduler, progress, command, episode_timeout_s, recompute,
+        stages,
+    )  # fmt: skip
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend == "dask" and not scheduler:
@@ -215,6 +223,43 @@ def run_sweep(
         store.close()
         if client is not None:
             client.close()
+
+
+def _check_sweep_arguments(
+    spec, folder, jobs, backend, scheduler, progress, command, episode_timeout_s, recompute, stages
+) -> None:
+    """Refuse an argument of ``run_sweep`` of the wrong type or out of range, naming it."""
+    kinds = (
+        ("spec", spec, ScenarioFile, "a ScenarioFile (navsim.study.scenario.load_scenario)"),
+        ("folder", folder, (str, os.PathLike), "a folder's path"),
+        ("backend", backend, str, f"one of {BACKENDS}"),
+        ("scheduler", scheduler, (str, type(None)), "an address or None"),
+        ("progress", progress, bool, "True or False"),
+        ("command", command, str, "text"),
+        ("recompute", recompute, bool, "True or False"),
+        ("stages", stages, (Stages, type(None)), "a navsim.stages.Stages or None"),
+    )
+    for name, value, kind, what in kinds:
+        if not isinstance(value, kind):
+            raise TypeError(f"{name} must be {what}, got {type(value).__name__}")
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise ValueError(f"folder must be a folder, got {os.fspath(folder)!r}: it is a file")
+    if jobs is not None:
+        if not isinstance(jobs, numbers.Integral) or isinstance(jobs, bool):
+            raise TypeError(f"jobs must be an integer >= 1 or None, got {type(jobs).__name__}")
+        if jobs < 1:
+            raise ValueError(f"jobs must be an integer >= 1 or None (all cores), got {jobs!r}")
+    if episode_timeout_s is not None:
+        if not isinstance(episode_timeout_s, numbers.Real) or isinstance(episode_timeout_s, bool):
+            raise TypeError(
+                "episode_timeout_s must be a number of seconds > 0 or None, got "
+                f"{type(episode_timeout_s).__name__}"
+            )
+        if not 0 < episode_timeout_s < math.inf:
+            raise ValueError(
+                f"episode_timeout_s must be a finite number of seconds > 0 or None, got "
+                f"{episode_timeout_s!r}"
+            )
 
 
 def _dask_client(scheduler: str) -> Client:
