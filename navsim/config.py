@@ -2,11 +2,18 @@
 
 Every number here is either a value of the source paper ("paper") or a default the paper leaves
 open ("default"); the field comments say which. All lengths are metres, times seconds.
+
+Every field has a domain, checked where the dataclass is built: each section's ``__post_init__``
+checks its own fields (every number finite), ``Scenario.__post_init__`` the relations between
+sections (the drone fits in the volume, a planner cell does too, the time limit holds a control
+step). A value outside raises a one-line ValueError that starts with the ``section.field`` it
+concerns, e.g. ``drone.dt_s must be positive and finite, got inf``.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 
 TRUE_CLASSES: tuple[str, ...] = ("id", "ood", "bg")
@@ -21,6 +28,29 @@ per step (the default sweep takes 59 s instead of 50 s, an N = 60 episode 35 ms 
 24 ms, on 2 cores)."""
 
 
+MAX_COUNT = 2**63 - 1
+"""Largest draw or expansion budget: the compiled loops count in 64-bit integers."""
+
+
+def _require(ok: bool, field: str, domain: str, value: object) -> None:
+    """Refuse a value outside its field's domain in one line: ``FIELD must be DOMAIN, got V``.
+
+    The message starts with ``section.field``, which the scenario loader reports as the field.
+    """
+    if not ok:
+        raise ValueError(f"{field} must be {domain}, got {value}")
+
+
+def _positive(field: str, value: float) -> None:
+    """The domain (0, inf): a length, time or speed that must be there and be finite."""
+    _require(0 < value < math.inf, field, "positive and finite", value)
+
+
+def _non_negative(field: str, value: float) -> None:
+    """The domain [0, inf): a margin or standoff that may be zero."""
+    _require(0 <= value < math.inf, field, ">= 0 and finite", value)
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     """The flight volume, the mission and the object population."""
@@ -33,18 +63,37 @@ class WorldConfig:
     max_redraws: int = 10_000  # default: rejection-sampling budget per object
 
     def __post_init__(self) -> None:
-        if len(self.size_m) != 3 or min(self.size_m) <= 0:
-            raise ValueError(f"world.size_m must be three positive lengths, got {self.size_m}")
-        if not self.goal_radius_m > 0:
-            raise ValueError(f"world.goal_radius_m must be positive, got {self.goal_radius_m}")
-        if self.max_redraws < 1:
-            raise ValueError(f"world.max_redraws must be >= 1, got {self.max_redraws}")
+        size = self.size_m
+        _require(
+            len(size) == 3 and all(0 < s < math.inf for s in size),
+            "world.size_m",
+            "three positive finite lengths",
+            list(size),
+        )
+        _positive("world.goal_radius_m", self.goal_radius_m)
+        _require(
+            1 <= self.max_redraws <= MAX_COUNT,
+            "world.max_redraws",
+            f"an integer from 1 to {MAX_COUNT}",
+            self.max_redraws,
+        )
         lo, hi = self.radius_range_m
-        if not 0 < lo <= hi:
-            raise ValueError(f"world.radius_range_m must satisfy 0 < lo <= hi, got {(lo, hi)}")
+        _require(
+            0 < lo <= hi < math.inf,
+            "world.radius_range_m",
+            "finite radii that satisfy 0 < lo <= hi",
+            [lo, hi],
+        )
+        _require(
+            2 * hi < min(size),
+            "world.radius_range_m",
+            f"a range whose largest object fits in the volume (2 * hi below {min(size):g} m, "
+            "the smallest side of world.size_m)",
+            [lo, hi],
+        )
         for name in ("start_m", "goal_m"):
             point = getattr(self, name)
-            if len(point) != 3 or any(not 0 <= x <= s for x, s in zip(point, self.size_m)):
+            if len(point) != 3 or any(not 0 <= x <= s for x, s in zip(point, size)):
                 raise ValueError(f"world.{name} must lie inside the volume, got {point}")
         distance = math.dist(self.start_m, self.goal_m)
         if distance <= self.goal_radius_m:
@@ -53,6 +102,15 @@ class WorldConfig:
                 f"from world.start_m (the mission would be over before it starts), got "
                 f"{distance:g} m"
             )
+
+
+MAX_SPEED_MPS = 299_792_458.0
+"""Highest speed limit, the speed of light: the stopping distances square it, and a speed
+beyond about 1e154 m/s has no square among floats."""
+
+MIN_DRONE_RADIUS_M = 0.001
+"""Smallest drone: MuJoCo refuses a body whose inertia (2/5 m r^2, 1 kg) is below its mjMINVAL
+(1e-15), which a sphere under about 5e-8 m would be; 1 mm keeps well clear of that."""
 
 
 @dataclass(frozen=True)
@@ -70,7 +128,7 @@ class DroneConfig:
     def substeps(self) -> int:
         """Physics steps per control step; raises unless dt_s is a whole multiple."""
         ratio = self.dt_s / self.physics_timestep_s
-        n = round(ratio)
+        n = round(ratio) if math.isfinite(ratio) else 0
         if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
             raise ValueError(
                 f"drone.physics_timestep_s={self.physics_timestep_s} must divide "
@@ -80,8 +138,19 @@ class DroneConfig:
 
     def __post_init__(self) -> None:
         for name in ("dt_s", "max_accel_mps2", "max_speed_mps", "radius_m", "physics_timestep_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"drone.{name} must be positive, got {getattr(self, name)}")
+            _positive(f"drone.{name}", getattr(self, name))
+        _require(
+            self.max_speed_mps <= MAX_SPEED_MPS,
+            "drone.max_speed_mps",
+            f"at most the speed of light, {MAX_SPEED_MPS:,.0f} m/s",
+            self.max_speed_mps,
+        )
+        _require(
+            self.radius_m >= MIN_DRONE_RADIUS_M,
+            "drone.radius_m",
+            f"at least {MIN_DRONE_RADIUS_M} m (MuJoCo refuses a body of too little inertia)",
+            self.radius_m,
+        )
         if self.integrator not in INTEGRATORS:
             raise ValueError(
                 f"drone.integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
@@ -125,12 +194,8 @@ class PerceptionConfig:
     heading_min_speed_mps: float = _opt_in(0.1)  # default: below it the heading is held
 
     def __post_init__(self) -> None:
-        if not self.range_m > 0:
-            raise ValueError(f"perception.range_m must be positive, got {self.range_m}")
-        if not self.redraw_distance_m > 0:
-            raise ValueError(
-                f"perception.redraw_distance_m must be positive, got {self.redraw_distance_m}"
-            )
+        _positive("perception.range_m", self.range_m)
+        _positive("perception.redraw_distance_m", self.redraw_distance_m)
         if not 0 < self.redraw_angle_deg <= 180:
             raise ValueError(
                 f"perception.redraw_angle_deg must be in (0, 180], got {self.redraw_angle_deg}"
@@ -171,18 +236,22 @@ class PlannerConfig:
 
     def __post_init__(self) -> None:
         for name in ("cell_m", "lookahead_m", "corner_speed_mps"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"planner.{name} must be positive, got {getattr(self, name)}")
-        if self.max_expansions < 0:
-            raise ValueError(f"planner.max_expansions must be >= 0, got {self.max_expansions}")
+            _positive(f"planner.{name}", getattr(self, name))
+        _require(
+            0 <= self.max_expansions <= MAX_COUNT,
+            "planner.max_expansions",
+            f"an integer from 0 to {MAX_COUNT}",
+            self.max_expansions,
+        )
         if not 0 < self.speed_gain <= 1:
             raise ValueError(f"planner.speed_gain must be in (0, 1], got {self.speed_gain}")
-        if not self.escape_weight >= 1:
-            raise ValueError(f"planner.escape_weight must be >= 1, got {self.escape_weight}")
-        if not 0 <= self.body_allowance_m < math.inf:
-            raise ValueError(
-                f"planner.body_allowance_m must be >= 0 and finite, got {self.body_allowance_m}"
-            )
+        _require(
+            1 <= self.escape_weight < math.inf,
+            "planner.escape_weight",
+            ">= 1 and finite",
+            self.escape_weight,
+        )
+        _non_negative("planner.body_allowance_m", self.body_allowance_m)
         cells = (self.cell_m, *self.fine_cells_m)
         if not all(0 < b < a for a, b in zip(cells[:-1], cells[1:])):
             raise ValueError(
@@ -228,26 +297,16 @@ class ScoringConfig:
 
     def __post_init__(self) -> None:
         for name in ("zone_id_m", "zone_ood_m"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"scoring.{name} must be >= 0, got {getattr(self, name)}")
+            _non_negative(f"scoring.{name}", getattr(self, name))
         if self.zone_to not in ZONE_CONVENTIONS:
             raise ValueError(
                 f"scoring.zone_to must be one of {', '.join(ZONE_CONVENTIONS)}, "
                 f"got {self.zone_to!r}"
             )
-        if not 0 < self.time_limit_s < math.inf:
-            raise ValueError(
-                f"scoring.time_limit_s must be positive and finite, got {self.time_limit_s}"
-            )
+        _positive("scoring.time_limit_s", self.time_limit_s)
         for name in ("feasibility_margin_m", "no_progress_m"):
-            if not 0 <= getattr(self, name) < math.inf:
-                raise ValueError(
-                    f"scoring.{name} must be >= 0 and finite, got {getattr(self, name)}"
-                )
-        if not 0 < self.no_progress_s < math.inf:
-            raise ValueError(
-                f"scoring.no_progress_s must be positive and finite, got {self.no_progress_s}"
-            )
+            _non_negative(f"scoring.{name}", getattr(self, name))
+        _positive("scoring.no_progress_s", self.no_progress_s)
 
 
 @dataclass(frozen=True)
@@ -261,6 +320,41 @@ class Scenario:
     scoring: ScoringConfig = field(default_factory=ScoringConfig)
     name: str = "default"
 
+    def __post_init__(self) -> None:
+        """The relations between sections: the drone, the planner's cells and a step fit."""
+        size, radius = self.world.size_m, self.drone.radius_m
+        side = min(size)
+        _require(
+            radius < side / 2,
+            "drone.radius_m",
+            f"less than half the smallest side of world.size_m ({side / 2:g} m)",
+            radius,
+        )
+        for point_name in ("start_m", "goal_m"):
+            point = getattr(self.world, point_name)
+            _require(
+                all(radius <= x <= s - radius for x, s in zip(point, size)),
+                f"world.{point_name}",
+                f"at least drone.radius_m = {radius:g} m inside every face of world.size_m = "
+                f"{list(size)} (the drone must fit)",
+                list(point),
+            )
+        _require(
+            self.planner.cell_m <= side,
+            "planner.cell_m",
+            f"no larger than the smallest side of world.size_m ({side:g} m)",
+            self.planner.cell_m,
+        )
+        _require(
+            self.scoring.time_limit_s >= self.drone.dt_s,
+            "scoring.time_limit_s",
+            f"at least one control step, drone.dt_s = {self.drone.dt_s:g} s",
+            self.scoring.time_limit_s,
+        )
+        problem = name_problem(self.name)
+        if problem is not None:
+            raise ValueError(f"name {problem}")
+
     @property
     def body_m(self) -> float:
         """What every plan keeps from a believed obstacle's surface (m).
@@ -268,3 +362,23 @@ class Scenario:
         The drone's radius plus ``planner.body_allowance_m``.
         """
         return self.drone.radius_m + self.planner.body_allowance_m
+
+
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+"""What a name may be (a perception model's, a scenario's, an agent's): letters, digits, ``.``,
+``_`` and ``-``, starting with a letter or a digit."""
+
+
+def name_problem(name: object) -> str | None:
+    """Why ``name`` cannot name a scenario or an agent, or None where it can.
+
+    The rule of perception model names (``NAME_PATTERN``): letters,
+    digits, ``.``, ``_`` and ``-``, starting with a letter or a digit; so no path separator and
+    no leading dot. A scenario's name becomes a results folder, an agent's a ``--agents`` entry.
+    """
+    if isinstance(name, str) and NAME_PATTERN.fullmatch(name):
+        return None
+    return (
+        "must be letters, digits, '.', '_' or '-', starting with a letter or digit (as a "
+        f"perception model's name), got {name!r}"
+    )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -104,8 +105,10 @@ def generate_world(
             (``scoring.zone_to = "surface"``).
 
     Raises:
-        ValueError: on N < 0, when an object cannot be placed within ``config.max_redraws``,
-            or for a surface convention without the drone's radius.
+        ValueError: on N < 0, when an object cannot be placed within ``config.max_redraws``
+            (at once, before any draw, where its smallest keep-out exceeds the room the volume
+            leaves: no draw could clear it), or for a surface convention without the drone's
+            radius. The placement message is one line naming the parameters that decide it.
     """
     n_id, n_ood, n_bg = class_counts(n_objects)
     classes = np.repeat(np.array([ID, OOD, BG], dtype=np.int8), [n_id, n_ood, n_bg])
@@ -120,6 +123,11 @@ def generate_world(
     size = np.asarray(config.size_m, dtype=float)
     endpoints = np.array([config.start_m, config.goal_m], dtype=float)
     lo, hi = config.radius_range_m
+    room = _room_m(config) if n_objects else 0.0
+    for code in (ID, OOD):  # a keep-out that no draw can clear fails at once, whatever the budget
+        first = np.flatnonzero(classes == code)[:1]
+        if first.size and lo + zones[first[0]] > room:
+            raise ValueError(_placement_problem(config, scoring, int(first[0]), code, zones, room))
     centres = np.empty((n_objects, 3))
     radii = np.empty(n_objects)
     # Each draw takes four uniforms from the stream (centre x, y, z, then the radius), exactly
@@ -133,12 +141,64 @@ def generate_world(
             config.max_redraws,
         )  # fmt: skip
         if failed:
-            i = placed
             raise ValueError(
-                f"object {i} ({TRUE_CLASSES[classes[i]]}) could not be placed clear of the "
-                f"start and goal in {config.max_redraws} draws"
+                _placement_problem(config, scoring, placed, classes[placed], zones, room)
             )
     return World(config=config, centres_m=centres, radii_m=radii, classes=classes, zones_m=zones)
+
+
+def _room_m(config: WorldConfig) -> float:
+    """The farthest any point of the volume lies from both the start and the goal (m).
+
+    The larger of min(distance to start, distance to goal) lies at a vertex of the box cut by
+    the plane halfway between the two: a corner of the box, or where that plane crosses an edge.
+    """
+    size, start, goal = config.size_m, config.start_m, config.goal_m
+    corners = list(itertools.product(*[(0.0, s) for s in size]))
+    normal = [g - a for a, g in zip(start, goal)]
+    offset = sum(n * (a + g) / 2 for n, a, g in zip(normal, start, goal))
+    points = list(corners)
+    for axis in range(3):
+        if normal[axis] == 0:
+            continue
+        for corner in (c for c in corners if c[axis] == 0.0):  # one per edge along the axis
+            rest = sum(n * x for k, (n, x) in enumerate(zip(normal, corner)) if k != axis)
+            t = (offset - rest) / normal[axis]
+            if 0.0 <= t <= size[axis]:
+                points.append(tuple(t if k == axis else x for k, x in enumerate(corner)))
+    return max(min(math.dist(p, start), math.dist(p, goal)) for p in points)
+
+
+def _placement_problem(
+    config: WorldConfig, scoring: ScoringConfig, i: int, code: int, zones: np.ndarray, room: float
+) -> str:
+    """Why object ``i`` could not be placed, as one line naming the parameters that decide it.
+
+    Its keep-out (radius plus zone) either exceeds ``room`` (``_room_m``), so no draw can
+    clear the start and the goal, or only the draw budget ran out.
+    """
+    name = TRUE_CLASSES[code]
+    lo, hi = config.radius_range_m
+    zone = float(zones[i])
+    surface = (
+        " + drone.radius_m (scoring.zone_to = 'surface')" if scoring.zone_to == "surface" else ""
+    )
+    keep_out = (
+        f"its keep-out of {lo + zone:g} to {hi + zone:g} m (world.radius_range_m + "
+        f"scoring.zone_{name}_m{surface})"
+    )
+    head = f"object {i} ({name}) could not be placed clear of the start and goal"
+    if lo + zone > room:
+        return (
+            f"{head}: {keep_out} exceeds {room:g} m, the farthest any point of world.size_m = "
+            f"{list(config.size_m)} lies from both world.start_m and world.goal_m: shrink "
+            f"scoring.zone_{name}_m or world.radius_range_m, or enlarge world.size_m"
+        )
+    return (
+        f"{head} in {config.max_redraws} draws (world.max_redraws): few points of world.size_m "
+        f"= {list(config.size_m)} clear {keep_out}: raise world.max_redraws, or make room "
+        f"(world.size_m, world.radius_range_m, scoring.zone_{name}_m)"
+    )
 
 
 @numba.njit(cache=True)

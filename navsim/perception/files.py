@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import tempfile
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -46,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from navsim.config import TRUE_CLASSES
+from navsim.config import NAME_PATTERN, TRUE_CLASSES
 from navsim.perception.model import (
     DEFAULT_DIRICHLET_PRIOR,
     SAMPLING_RULES,
@@ -103,8 +102,6 @@ PROVENANCE_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "derived": (("source_model", "rule"), ("source_sha256", "source_provenance", "note")),
 }
 """Per provenance kind: (required keys, optional keys) besides ``kind``."""
-
-NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 
 class ModelFileError(ValueError):

@@ -16,7 +16,9 @@ changes, plus the study itself:
     oracle = "oracle"
     mine = "models/mine.toml"   # relative to this file
 
-Unknown keys and values of the wrong type are errors that name the file and the field.
+Unknown keys, values of the wrong type and values outside a field's domain (``navsim.config``)
+are errors that name the file and the field; so are a ``name`` or an agent name that breaks the
+rule of model names (letters, digits, ``.``, ``_``, ``-``, starting with a letter or digit).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from navsim.config import (
     Scenario,
     ScoringConfig,
     WorldConfig,
+    name_problem,
 )
 from navsim.perception.files import ModelFileError, parse_detection_table
 from navsim.perception.library import UnknownModelError, is_path, resolve_model
@@ -126,6 +129,8 @@ def load_scenario(path: str | Path) -> ScenarioFile:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{path}: cannot read: not UTF-8 text") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -140,6 +145,10 @@ def load_scenario(path: str | Path) -> ScenarioFile:
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name:
         fail("name", f"expected a non-empty string, got {name!r}")
+    problem = name_problem(name)
+    if problem is not None:
+        stem = "" if "name" in data else " (the file's stem: the file gives no name)"
+        fail("name", f"name {problem}{stem}")
     if not isinstance(data.get("description", ""), str):
         fail("description", "expected a string")
 
@@ -172,6 +181,9 @@ def load_scenario(path: str | Path) -> ScenarioFile:
         fail("agents", "expected a table of agent name = perception model (name or path)")
     agents = {}
     for agent_name, entry in agent_table.items():
+        problem = name_problem(agent_name)
+        if problem is not None:
+            fail(f"agents.{agent_name}", f"an agent's name {problem}")
         agents[agent_name] = _agent(
             path, agent_name, entry, data.get("perception", {}), scenario.perception, fail
         )
@@ -386,9 +398,15 @@ def _coerce(value: object, hint: object, field: str, fail) -> object:
             fail(field, f"expected an integer, got {value!r}")
         return value
     if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
+        if isinstance(value, bool) or not isinstance(value, int | float):
             fail(field, f"expected a number, got {value!r}")
-        return float(value)
+        try:
+            number = float(value)
+        except OverflowError:
+            fail(field, "expected a number, got an integer beyond every float (about 1.8e308)")
+        if math.isnan(number):
+            fail(field, f"expected a number, got {value!r}")
+        return number
     if hint is str:
         if not isinstance(value, str):
             fail(field, f"expected a string, got {value!r}")
