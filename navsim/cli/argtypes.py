@@ -34,6 +34,30 @@ def check_output(check, *args) -> object:
         raise UsageError(str(exc)) from None
 
 
+def add_allow_large(parser: argparse.ArgumentParser) -> None:
+    """The ``--allow-large`` flag of every command that flies episodes (``check_work``)."""
+    parser.add_argument(
+        "--allow-large",
+        action="store_true",
+        help="start even where the planner grid, N or the memory needed exceeds the checks",
+    )
+
+
+def check_work(command: str, scenario, objects, *, workers: int, allow: bool) -> None:
+    """Refuse, in one line, work too large to start (``navsim.study.budget``) unless ``allow``.
+
+    Every command that flies episodes calls it before any work starts, with the N values it
+    will fly and the episodes that run at the same time.
+    """
+    if allow:
+        return
+    from navsim.study.budget import work_problem
+
+    problem = work_problem(scenario, objects, workers=workers)
+    if problem is not None:
+        raise UsageError(f"navsim {command}: {problem}")
+
+
 def non_negative_int(text: str) -> int:
     """An integer >= 0 (seeds, object counts)."""
     try:

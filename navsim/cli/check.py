@@ -10,7 +10,14 @@ import argparse
 import json
 import math
 
-from navsim.cli.argtypes import UsageError, non_negative_int, positive_float, positive_int
+from navsim.cli.argtypes import (
+    UsageError,
+    add_allow_large,
+    check_work,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 
 EXIT_FAILED = 1
 
@@ -63,6 +70,7 @@ def add_parser(subparsers) -> None:
     check.add_argument(
         "--json", action="store_true", help="print settings, summaries and queries as JSON"
     )
+    add_allow_large(check)
     check.set_defaults(handler=_check_planner)
 
 
@@ -71,6 +79,8 @@ def _check_planner(args: argparse.Namespace) -> int:
     from navsim.config import Scenario
     from navsim.planner import check
 
+    scenario = Scenario()
+    check_work("check-planner", scenario, args.objects, workers=1, allow=args.allow_large)
     try:
         check.load_ompl()
     except check.OmplMissingError as exc:
@@ -79,7 +89,6 @@ def _check_planner(args: argparse.Namespace) -> int:
         resolve_agent(args.agent)
     except ValueError as exc:
         raise UsageError(f"navsim check-planner: --agent: {exc}") from None
-    scenario = Scenario()
     seeds = range(args.seed, args.seed + args.worlds)
     settings = {
         "agent": args.agent,

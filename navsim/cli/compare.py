@@ -55,6 +55,14 @@ def _compare(args: argparse.Namespace) -> int:
         raise UsageError(f"navsim compare: {exc}") from None
     data = read_sweep(args.out)
     stored = (data.agents or sorted(set(data.episodes["agent"]))) if len(data.episodes) else []
+    if args.objects is not None:
+        held = sorted({int(n) for n in data.episodes["n_objects"]}) if len(data.episodes) else []
+        absent = [n for n in args.objects if n not in held]
+        if absent:
+            raise UsageError(
+                f"navsim compare: --objects: {', '.join(map(str, absent))} not in {args.out} "
+                f"(its N values: {', '.join(map(str, held)) or 'none, no episodes'})"
+            )
     pairs = _pairs(args, stored, data.baseline)
     table = compare(data.episodes, pairs, metric=args.metric, objects=args.objects)
     if args.json:

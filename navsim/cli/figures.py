@@ -11,7 +11,14 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from navsim.cli.argtypes import UsageError, check_output, non_negative_int, positive_int
+from navsim.cli.argtypes import (
+    UsageError,
+    add_allow_large,
+    check_output,
+    check_work,
+    non_negative_int,
+    positive_int,
+)
 from navsim.cli.outputs import check_output_file, check_output_folder
 
 if TYPE_CHECKING:
@@ -117,6 +124,7 @@ def _episode_arguments(parser: argparse.ArgumentParser) -> None:
         "--objects", type=non_negative_int, default=60, help="number of objects N (default: 60)"
     )
     parser.add_argument("--seed", type=non_negative_int, default=0, help="episode seed, >= 0")
+    add_allow_large(parser)
 
 
 def _plot(args: argparse.Namespace) -> int:
@@ -170,8 +178,6 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _plot_episode(args: argparse.Namespace) -> int:
-    import json
-
     from navsim.figures.episode import (
         FORMATS,
         animate_episode,
@@ -182,21 +188,61 @@ def _plot_episode(args: argparse.Namespace) -> int:
     check_output(check_output_file, "navsim plot-episode: --out", args.out, FORMATS)
     if args.animate:
         check_output(check_output_file, "navsim plot-episode: --animate", args.animate, (".gif",))
+    not_a_trace = f"navsim plot-episode: {args.trace}: not a trace written by navsim run --trace"
     try:
         doc = trace_document(args.trace)
+    except OSError as exc:
+        raise UsageError(f"navsim plot-episode: {args.trace}: {exc.strerror or exc}") from None
+    except ValueError as exc:  # also json.JSONDecodeError and UnicodeDecodeError
+        raise UsageError(f"{not_a_trace} ({type(exc).__name__}: {exc})") from None
+    problem = trace_problem(doc)
+    if problem is not None:
+        raise UsageError(f"{not_a_trace}: {problem}; expected {TRACE_SHAPE}")
+    try:
         written = [save_episode_picture(doc, args.out)]
         if args.animate:
             written.append(animate_episode(doc, args.animate, frames=args.frames))
-    except OSError as exc:
-        raise UsageError(f"navsim plot-episode: {args.trace}: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, ValueError, KeyError, TypeError) as exc:
-        raise UsageError(
-            f"navsim plot-episode: {args.trace}: not a trace written by navsim run --trace "
-            f"({type(exc).__name__}: {exc})"
-        ) from None
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
+        raise UsageError(f"{not_a_trace} ({type(exc).__name__}: {exc})") from None
     for path in written:
         print(path)
     return 0
+
+
+TRACE_SHAPE = 'a JSON object with a non-empty "steps" list of objects holding t, p, v, a, labels'
+"""What ``plot-episode`` needs of a trace, as its refusal says it (``navsim.episode.Trace``)."""
+
+_STEP_FIELDS = ("t", "p", "v", "a", "labels")
+
+
+def trace_problem(doc: object) -> str | None:
+    """Why a JSON document cannot be drawn as a trace, in a few words; None if it can.
+
+    Checks the shape ``navsim.figures.episode.episode_view`` reads (containers and the step
+    fields), so that a JSON file of another kind is refused in one line before any drawing.
+    """
+    kinds = {dict: "an object", list: "a list", str: "a string", bool: "a boolean"}
+
+    def kind(value: object) -> str:
+        return kinds.get(type(value), "a number" if isinstance(value, int | float) else "null")
+
+    if not isinstance(doc, dict):
+        return f"the document is {kind(doc)}"
+    steps = doc.get("steps")
+    if not isinstance(steps, list) or not steps:
+        return 'no "steps"' if steps is None else f'"steps" is {kind(steps)} without steps'
+    for i, step in enumerate(steps):
+        if not isinstance(step, dict):
+            return f"step {i} is {kind(step)}"
+        missing = [f for f in _STEP_FIELDS if f not in step]
+        if missing:
+            return f"step {i} has no {', '.join(missing)}"
+    for key, container in (("world", dict), ("result", dict), ("labels", list), ("plans", list)):
+        if key in doc and not isinstance(doc[key], container):
+            return f'"{key}" is {kind(doc[key])}'
+    if not all(isinstance(plan, dict) for plan in doc.get("plans", [])):
+        return '"plans" holds something other than objects'
+    return None
 
 
 def _resolve(command: str, name: str) -> Agent:
@@ -228,16 +274,18 @@ def _render(args: argparse.Namespace) -> int:
         raise UsageError("navsim render: --width and --height must be at least 16 pixels")
     if not args.fps > 0:
         raise UsageError(f"navsim render: --fps must be positive, got {args.fps}")
+    from navsim.config import Scenario
+
+    scenario = Scenario()
+    check_work("render", scenario, [args.objects], workers=1, allow=args.allow_large)
     try:
         configure_gl()
     except RenderUnavailable as exc:
         raise UsageError(f"navsim render: {exc}") from None
-    from navsim.config import Scenario
-
     agent = _resolve("render", args.agent)
     try:
         result = render_episode(
-            Scenario(),
+            scenario,
             agent,
             n_objects=args.objects,
             seed=args.seed,
@@ -260,8 +308,11 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _view(args: argparse.Namespace) -> int:
+    from navsim.config import Scenario
     from navsim.figures.render import RenderUnavailable, has_display, view_episode
 
+    scenario = Scenario()
+    check_work("view", scenario, [args.objects], workers=1, allow=args.allow_large)
     if not has_display():
         raise UsageError(
             "navsim view: no display here (DISPLAY and WAYLAND_DISPLAY are unset): the viewer "
@@ -269,11 +320,9 @@ def _view(args: argparse.Namespace) -> int:
         )
     if not args.speed > 0:
         raise UsageError(f"navsim view: --speed must be positive, got {args.speed}")
-    from navsim.config import Scenario
-
     agent = _resolve("view", args.agent)
     try:
-        view_episode(Scenario(), agent, n_objects=args.objects, seed=args.seed, speed=args.speed)
+        view_episode(scenario, agent, n_objects=args.objects, seed=args.seed, speed=args.speed)
     except RenderUnavailable as exc:
         raise UsageError(f"navsim view: {exc}") from None
     return 0

@@ -87,3 +87,12 @@ def resume_command(
         elif not word.startswith(f"{value_flag}=") and word not in drop:
             kept.append(word)
     return shlex.join(["navsim", *kept, value_flag, out])
+
+
+def ignore_interrupts() -> None:
+    """Ignore SIGINT from now on in this process (its work done, only its exit is left).
+
+    Outside the main thread, where signal handlers cannot be set, it does nothing.
+    """
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -15,12 +15,15 @@ from navsim.cli.argtypes import (
     EXIT_USAGE,
     OneLineParser,
     UsageError,
+    add_allow_large,
     check_output,
+    check_work,
     int_list,
     non_negative_int,
     positive_float,
     positive_int,
 )
+from navsim.cli.interrupts import ignore_interrupts
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -66,38 +69,19 @@ def _add_run(subparsers) -> None:
         action="store_true",
         help="validate every plan with OMPL's checker (debug mode for planner changes)",
     )
-    _add_allow_large(run)
+    add_allow_large(run)
     run.set_defaults(handler=_run)
-
-
-def _add_allow_large(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--allow-large",
-        action="store_true",
-        help="start even where the planner grid, N or the memory needed exceeds the checks",
-    )
-
-
-def check_work(command: str, scenario, objects, *, workers: int, allow: bool) -> None:
-    """Refuse, in one line, work too large to start (``navsim.study.budget``) unless ``allow``."""
-    if allow:
-        return
-    from navsim.study.budget import work_problem
-
-    problem = work_problem(scenario, objects, workers=workers)
-    if problem is not None:
-        raise UsageError(f"navsim {command}: {problem}")
 
 
 def _run(args: argparse.Namespace) -> int:
     from navsim.agents import resolve_agent
     from navsim.cli.outputs import check_output_file
     from navsim.config import Scenario
-    from navsim.episode import Trace, run_episode
+    from navsim.episode import Trace, generated_world, run_episode
     from navsim.perception.model import range_coverage_problem
 
     if args.trace:
-        check_output(check_output_file, "navsim run: --trace", args.trace)
+        check_output(check_output_file, "navsim run: --trace", args.trace, (".json",))
     if args.plot:
         from navsim.figures.episode import FORMATS
 
@@ -120,6 +104,10 @@ def _run(args: argparse.Namespace) -> int:
     if problem is not None:
         raise UsageError(f"navsim run: --agent: {problem}")
     check_work("run", scenario, [args.objects], workers=1, allow=args.allow_large)
+    try:
+        generated_world(scenario, args.objects, args.seed)  # cached: the episode flies this one
+    except ValueError as exc:  # a world that cannot be drawn names the parameter that decides it
+        raise UsageError(f"navsim run: {args.scenario or 'default scenario'}: {exc}") from None
     checker, world = None, None
     if args.check_plans:
         from navsim.planner.check import EpisodePlanChecker, OmplMissingError
@@ -211,7 +199,7 @@ def _add_sweep(subparsers) -> None:
         help="wall-clock limit per episode in seconds: an episode past it is stopped and "
         "stored as an error (loky backend)",
     )
-    _add_allow_large(sweep)
+    add_allow_large(sweep)
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
     sweep.add_argument(
         "--no-figures", action="store_true", help="tables only: no figures, no report.html"
@@ -249,6 +237,8 @@ def _sweep(args: argparse.Namespace) -> int:
 
     if args.backend == "dask" and not args.scheduler:
         raise UsageError("navsim sweep: --backend dask needs --scheduler ADDRESS")
+    if args.backend != "dask" and args.scheduler is not None:
+        raise UsageError("navsim sweep: --scheduler: only meaningful with --backend dask")
     if args.backend == "dask" and args.episode_timeout is not None:
         raise UsageError("navsim sweep: --episode-timeout: needs --backend loky (local workers)")
     if args.resume and args.out:
@@ -259,7 +249,7 @@ def _sweep(args: argparse.Namespace) -> int:
         spec = load_scenario(args.scenario or DEFAULT_SCENARIO)
         spec = with_overrides(
             spec,
-            agents=args.agents.split(",") if args.agents else None,
+            agents=None if args.agents is None else args.agents.split(","),
             objects=[n for word in args.objects for n in word] if args.objects else None,
             seeds=args.seeds,
         )
@@ -276,6 +266,8 @@ def _sweep(args: argparse.Namespace) -> int:
     episodes = len(grid(spec))
     workers = 1 if args.backend == "dask" else worker_count(args.jobs, episodes)
     check_work("sweep", spec.scenario, spec.objects, workers=workers, allow=args.allow_large)
+    if args.backend == "dask":
+        _check_scheduler(args.scheduler)
     print(
         f"navsim sweep: {spec.scenario.name} ({spec.path}): {len(spec.run_agents)} agents x "
         f"N {list(spec.objects)} x {spec.seeds} seeds = {episodes} episodes -> {out}",
@@ -324,6 +316,46 @@ def _sweep(args: argparse.Namespace) -> int:
         )
         return 1
     return status
+
+
+SCHEDULER_PROBE_S = 5.0
+"""How long ``navsim sweep --backend dask`` waits for its scheduler to answer before refusing
+it (the sweep's own connection then waits ``navsim.study.sweep.DASK_CONNECT_TIMEOUT_S``)."""
+
+
+def _check_scheduler(address: str) -> None:
+    """Refuse, within ``SCHEDULER_PROBE_S``, a --scheduler where no Dask scheduler answers.
+
+    A Dask client retries a refused connection until its timeout, so without this an address
+    where nothing listens would hold the sweep for the sweep's whole connect timeout.
+    """
+    import asyncio
+
+    try:
+        from distributed.comm import connect
+    except ImportError:
+        return  # run_sweep says what to install
+
+    async def handshake() -> None:
+        comm = await connect(address, timeout=SCHEDULER_PROBE_S)
+        await comm.close()
+
+    try:
+        asyncio.run(handshake())
+    except (ValueError, TypeError) as exc:
+        raise UsageError(
+            f"navsim sweep: --scheduler {address}: not a Dask address ({_first_line(exc)}), "
+            "expected e.g. tcp://127.0.0.1:8786"
+        ) from None
+    except (OSError, TimeoutError) as exc:
+        raise UsageError(
+            f"navsim sweep: --scheduler {address}: cannot connect: {_first_line(exc)}, expected "
+            "the address of a running Dask scheduler"
+        ) from None
+
+
+def _first_line(exc: BaseException) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
 def _add_until_arguments(sweep: argparse.ArgumentParser) -> None:
@@ -591,24 +623,37 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``navsim`` console script; returns the exit code.
 
-    Bad input is one line on stderr and exit 2; Ctrl-C is one line and exit 130; a closed
-    output pipe (``navsim perception list | head``) ends the command quietly. None of them
-    prints a traceback.
+    Bad input is one line on stderr and exit 2; Ctrl-C, at any moment from the parser's
+    construction on, is one line and exit 130; a closed output pipe (``navsim perception list
+    | head``) ends the command quietly. None of them prints a traceback. Called as the process's
+    entry point (``argv`` None), the command then ignores SIGINT: what is left is the
+    interpreter's exit (atexit handlers, worker shutdown), which a Ctrl-C must not turn into
+    an "Exception ignored" traceback.
     """
-    parser = build_parser()
     try:
+        return _main(argv)
+    finally:
+        if argv is None:
+            ignore_interrupts()
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    command = "navsim"
+    try:
+        parser = build_parser()
         argv = list(sys.argv[1:] if argv is None else argv)
         args = parser.parse_args(argv)
         args.argv = argv
         if getattr(args, "handler", None) is None:
             parser.print_help()
             return EXIT_USAGE
+        command = f"navsim {args.command}"
         return args.handler(args)
     except UsageError as exc:
         print(str(exc), file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("navsim: interrupted", file=sys.stderr)
+        print(f"{command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         # the reader is gone: point stdout at /dev/null so that the interpreter's final flush

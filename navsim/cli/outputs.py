@@ -40,14 +40,14 @@ def check_output_file(flag: str, path: str | Path, suffixes: Sequence[str] = ())
         The path.
 
     Raises:
-        OutputError: a suffix not in ``suffixes``, a folder at ``path``, a parent folder that
+        OutputError: a folder at ``path``, a suffix not in ``suffixes``, a parent folder that
             is missing, is a file or cannot be written in.
     """
     target = Path(path)
-    if suffixes and target.suffix.lower() not in suffixes:
-        raise OutputError(f"{flag}: {path}: expected a file ending in {', '.join(suffixes)}")
     if target.is_dir():
         raise OutputError(f"{flag}: {path} is a folder, expected a file")
+    if suffixes and target.suffix.lower() not in suffixes:
+        raise OutputError(f"{flag}: {path}: expected a file ending in {', '.join(suffixes)}")
     parent = target.parent
     if not parent.exists():
         raise OutputError(f"{flag}: {path}: folder {parent} does not exist")

@@ -99,7 +99,10 @@ def add_parser(subparsers) -> None:
         "--novelty-recall", type=_recall, metavar="R", help="rule (b): ood recall to reach"
     )
     rule.add_argument(
-        "--threshold", type=_finite, metavar="T", help="rule (c): objectness threshold"
+        "--threshold",
+        type=_objectness,
+        metavar="T",
+        help="rule (c): objectness threshold in [0, 1]",
     )
     build.add_argument(
         "--score-columns",
@@ -113,10 +116,11 @@ def add_parser(subparsers) -> None:
     )
     build.add_argument(
         "--bootstrap",
-        type=non_negative_int,
+        type=_resamples,
         default=DEFAULT_BOOTSTRAP,
         metavar="B",
-        help=f"resamples for the 95%% intervals, 0 for none (default: {DEFAULT_BOOTSTRAP})",
+        help=f"resamples for the 95%% intervals, 0 for none, at most {MAX_BOOTSTRAP:,} "
+        f"(default: {DEFAULT_BOOTSTRAP})",
     )
     build.add_argument(
         "--seed", type=non_negative_int, default=0, help="bootstrap seed (default: 0)"
@@ -173,6 +177,13 @@ def add_parser(subparsers) -> None:
     collapsing.set_defaults(handler=_collapse)
 
 
+MAX_BOOTSTRAP = 100_000
+"""Most --bootstrap resamples: 100 times the default, where the Monte Carlo error of a 95%
+interval's ends is far below its width. Each resample keeps 8 bytes per (true class, label) and
+is one Python-level draw (a refit of the rule under --novelty-recall): 100,000 take about 3 s on
+a 200-row table with predicted labels, a billion would need 67 GiB for three labels and hours."""
+
+
 def _print_help(parser: argparse.ArgumentParser) -> int:
     parser.print_help()
     return EXIT_USAGE
@@ -185,10 +196,21 @@ def _number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
 
 
-def _finite(text: str) -> float:
+def _objectness(text: str) -> float:
     value = _number(text)
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    if not 0 <= value <= 1:  # also refuses nan
+        raise argparse.ArgumentTypeError(
+            f"expected an objectness threshold in [0, 1], got {text!r}"
+        )
+    return value
+
+
+def _resamples(text: str) -> int:
+    value = non_negative_int(text)
+    if value > MAX_BOOTSTRAP:
+        raise argparse.ArgumentTypeError(
+            f"expected at most {MAX_BOOTSTRAP:,} resamples (0 for none), got {text!r}"
+        )
     return value
 
 

@@ -1,16 +1,18 @@
 """Bad input, corpus style: every case exits 2 with one line on stderr, no traceback, and
 leaves the working folder exactly as it was (outputs are checked before any work starts)."""
 
+import argparse
 import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
 from conftest import SMALL
 
-from navsim.cli.main import main
+from navsim.cli.main import build_parser, main
 from navsim.perception.library import SHIPPED_DIR
 from navsim.study.scenario import load_scenario, with_overrides
 from navsim.study.sweep import run_sweep
@@ -117,14 +119,113 @@ CASES = {
         ["run", "--scenario", "{tmp}/short.toml"],
         "world.goal_m: world.goal_m must lie farther",
     ),
+    "plot-episode-json-object-not-a-trace": (
+        ["plot-episode", "{tmp}/object.json", "--out", "{tmp}/e.png"],
+        '{tmp}/object.json: not a trace written by navsim run --trace: no "steps"; expected a '
+        'JSON object with a non-empty "steps" list',
+    ),
+    "plot-episode-json-list-not-a-trace": (
+        ["plot-episode", "{tmp}/list.json", "--out", "{tmp}/e.png"],
+        "{tmp}/list.json: not a trace written by navsim run --trace: the document is a list",
+    ),
+    "plot-episode-step-not-an-object": (
+        ["plot-episode", "{tmp}/steps.json", "--out", "{tmp}/e.png"],
+        "not a trace written by navsim run --trace: step 0 is a number",
+    ),
+    "render-objects-above-the-check": (
+        ["render", "--objects", "200000", "--out", "{tmp}/f.mp4"],
+        "navsim render: N = 200,000 objects is more than the 100,000 checked",
+    ),
+    "check-planner-objects-huge": (
+        ["check-planner", "--objects", "15", "1000000000"],
+        "navsim check-planner: N = 1,000,000,000 objects is more than",
+    ),
+    "sweep-scheduler-unreachable": (
+        [
+            "sweep",
+            str(SMALL),
+            "--backend",
+            "dask",
+            "--scheduler",
+            "tcp://127.0.0.1:9",
+            "--out",
+            "{tmp}/o",
+        ],
+        "navsim sweep: --scheduler tcp://127.0.0.1:9: cannot connect",
+    ),  # fmt: skip
+    "sweep-scheduler-not-an-address": (
+        ["sweep", str(SMALL), "--backend", "dask", "--scheduler", "nowhere", "--out", "{tmp}/o"],
+        "navsim sweep: --scheduler nowhere: not a Dask address",
+    ),
+    "sweep-scheduler-without-dask": (
+        ["sweep", str(SMALL), "--scheduler", "tcp://127.0.0.1:8786", "--out", "{tmp}/o"],
+        "navsim sweep: --scheduler: only meaningful with --backend dask",
+    ),
+    "run-trace-suffix": (
+        ["run", "--objects", "0", "--trace", "{tmp}/t.txt"],
+        "--trace: {tmp}/t.txt: expected a file ending in .json",
+    ),
+    "sweep-agents-empty": (
+        ["sweep", str(SMALL), "--agents", "", "--out", "{tmp}/o"],
+        "--agents: expected one or more distinct names, got ['']",
+    ),
+    "sweep-agents-only-commas": (
+        ["sweep", str(SMALL), "--agents", ",,", "--out", "{tmp}/o"],
+        "--agents: expected one or more distinct names",
+    ),
+    "compare-objects-not-stored": (
+        ["compare", "{store}", "--objects", "0,999"],
+        "navsim compare: --objects: 999 not in {store} (its N values: 0)",
+    ),
+    "from-detections-threshold-above-1": (
+        [
+            "perception",
+            "from-detections",
+            "{tmp}/d.csv",
+            "--out",
+            "{tmp}/m.toml",
+            "--threshold",
+            "5",
+        ],
+        "--threshold: expected an objectness threshold in [0, 1], got '5'",
+    ),  # fmt: skip
+    "from-detections-threshold-nan": (
+        [
+            "perception",
+            "from-detections",
+            "{tmp}/d.csv",
+            "--out",
+            "{tmp}/m.toml",
+            "--threshold",
+            "nan",
+        ],
+        "--threshold: expected an objectness threshold in [0, 1], got 'nan'",
+    ),  # fmt: skip
+    "from-detections-bootstrap-huge": (
+        [
+            "perception",
+            "from-detections",
+            "{tmp}/d.csv",
+            "--out",
+            "{tmp}/m.toml",
+            "--bootstrap",
+            "1000000000",
+        ],
+        "--bootstrap: expected at most 100,000 resamples",
+    ),  # fmt: skip
 }
+NEEDS = {
+    "sweep-scheduler-unreachable": "distributed",
+    "sweep-scheduler-not-an-address": "distributed",
+}
+"""Cases whose refusal comes from an optional dependency: skipped without it."""
+REFUSED_WITHIN_S = 30.0
+"""Every case is refused this fast (an unanswering Dask scheduler used to hold a sweep for 30 s,
+N = 200,000 a render for minutes)."""
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_bad_input_exits_2_with_one_line_and_writes_nothing(
-    case, store, tmp_path, monkeypatch, capfd
-):
-    monkeypatch.chdir(tmp_path)
+def _write_inputs(tmp_path: Path) -> None:
+    """The files the cases name under {tmp}."""
     (tmp_path / "afile").write_text("a file, not a folder\n")
     (tmp_path / "corrupt").mkdir()
     (tmp_path / "corrupt" / "results.sqlite").write_bytes(b"not a database " * 200)
@@ -137,16 +238,31 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     (tmp_path / "short.toml").write_text(
         '[agents]\noracle = "oracle"\n[world]\ngoal_m = [3.0, 40.0, 12.0]\n'
     )
+    (tmp_path / "object.json").write_text('{"a": 1}\n')
+    (tmp_path / "list.json").write_text("[1, 2]\n")
+    (tmp_path / "steps.json").write_text('{"steps": [1, 2]}\n')
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(
+    case, store, tmp_path, monkeypatch, capfd
+):
+    if case in NEEDS:
+        pytest.importorskip(NEEDS[case])
+    monkeypatch.chdir(tmp_path)
+    _write_inputs(tmp_path)
     argv, needle = CASES[case]
     places = {"tmp": str(tmp_path), "store": str(store)}
     if "{locked}" in " ".join(argv):
         places["locked"] = str(_unwritable(tmp_path))
     before, stored_before = _files(tmp_path), _files(store)
+    started = time.monotonic()
     try:
         code = main([word.format(**places) for word in argv])
     finally:
         if (tmp_path / "locked").exists():
             (tmp_path / "locked").chmod(0o755)
+    assert time.monotonic() - started < REFUSED_WITHIN_S
     out, err = capfd.readouterr()
     assert code == 2, err
     lines = err.splitlines()
@@ -154,6 +270,53 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     assert needle.format(**places) in lines[0]
     assert "Traceback" not in err and out == ""
     assert _files(tmp_path) == before and _files(store) == stored_before
+
+
+# every command with --objects, and what it needs besides to reach the check of N
+OBJECTS_COMMANDS = {
+    ("run",): [],
+    ("sweep",): [str(SMALL), "--out", "{tmp}/o"],
+    ("check-planner",): [],
+    ("render",): ["--out", "{tmp}/f.mp4"],
+    ("view",): [],
+    ("compare",): ["{store}"],
+}
+WORK_REFUSAL = "N = 1,000,000,000 objects is more than the 100,000 checked"
+
+
+def _commands_with(parser, option: str, path: tuple[str, ...] = ()) -> set[tuple[str, ...]]:
+    """The (sub)command paths of ``parser`` that take ``option``."""
+    found = set()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                found |= _commands_with(sub, option, (*path, name))
+        elif option in action.option_strings:
+            found.add(path)
+    return found
+
+
+def test_every_command_with_objects_is_listed_here():
+    assert _commands_with(build_parser(), "--objects") == set(OBJECTS_COMMANDS)
+
+
+@pytest.mark.parametrize("command", sorted(OBJECTS_COMMANDS), ids=" ".join)
+def test_a_billion_objects_is_refused_by_every_command(
+    command, store, tmp_path, monkeypatch, capfd
+):
+    monkeypatch.chdir(tmp_path)
+    places = {"tmp": str(tmp_path), "store": str(store)}
+    extra = [word.format(**places) for word in OBJECTS_COMMANDS[command]]
+    code = main([*command, *extra, "--objects", "1000000000"])
+    out, err = capfd.readouterr()
+    assert code == 2 and out == "", err
+    (line,) = err.splitlines()
+    if command == ("compare",):  # a filter on the store's N values, no work
+        assert line.startswith(f"navsim compare: --objects: 1000000000 not in {store}")
+    else:
+        assert line.startswith(f"navsim {' '.join(command)}: {WORK_REFUSAL}")
+        assert line.endswith("--allow-large starts it anyway")
+    assert not any(tmp_path.iterdir())
 
 
 def test_a_closed_output_pipe_ends_quietly():
