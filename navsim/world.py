@@ -110,24 +110,15 @@ def generate_world(
             leaves: no draw could clear it), or for a surface convention without the drone's
             radius. The placement message is one line naming the parameters that decide it.
     """
-    n_id, n_ood, n_bg = class_counts(n_objects)
-    classes = np.repeat(np.array([ID, OOD, BG], dtype=np.int8), [n_id, n_ood, n_bg])
-    if scoring.zone_to == "surface" and drone_radius_m is None:
-        raise ValueError("zones measured to the drone's surface need the drone's radius")
-    offset = scoring.centre_offset_m(drone_radius_m or 0.0)
-    zones = np.array(
-        [np.nan if (z := scoring.zone(TRUE_CLASSES[c])) is None else z + offset for c in classes],
-        dtype=float,
-    )
+    classes, zones = _classes_and_zones(scoring, n_objects, drone_radius_m)
+    problem = placement_problem(config, scoring, n_objects, drone_radius_m=drone_radius_m)
+    if problem is not None:
+        raise ValueError(problem)
     rng = world_rng(seed, n_objects)
     size = np.asarray(config.size_m, dtype=float)
     endpoints = np.array([config.start_m, config.goal_m], dtype=float)
     lo, hi = config.radius_range_m
     room = _room_m(config) if n_objects else 0.0
-    for code in (ID, OOD):  # a keep-out that no draw can clear fails at once, whatever the budget
-        first = np.flatnonzero(classes == code)[:1]
-        if first.size and lo + zones[first[0]] > room:
-            raise ValueError(_placement_problem(config, scoring, int(first[0]), code, zones, room))
     centres = np.empty((n_objects, 3))
     radii = np.empty(n_objects)
     # Each draw takes four uniforms from the stream (centre x, y, z, then the radius), exactly
@@ -142,9 +133,56 @@ def generate_world(
         )  # fmt: skip
         if failed:
             raise ValueError(
-                _placement_problem(config, scoring, placed, classes[placed], zones, room)
+                _placement_problem(
+                    config, scoring, placed, classes[placed], float(zones[placed]), room
+                )  # fmt: skip
             )
     return World(config=config, centres_m=centres, radii_m=radii, classes=classes, zones_m=zones)
+
+
+def _classes_and_zones(
+    scoring: ScoringConfig, n_objects: int, drone_radius_m: float | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The true class of each of the N objects (id, then ood, then bg) and its zone (NaN: none)."""
+    n_id, n_ood, n_bg = class_counts(n_objects)
+    classes = np.repeat(np.array([ID, OOD, BG], dtype=np.int8), [n_id, n_ood, n_bg])
+    if scoring.zone_to == "surface" and drone_radius_m is None:
+        raise ValueError("zones measured to the drone's surface need the drone's radius")
+    offset = scoring.centre_offset_m(drone_radius_m or 0.0)
+    zones = np.array(
+        [np.nan if (z := scoring.zone(TRUE_CLASSES[c])) is None else z + offset for c in classes],
+        dtype=float,
+    )
+    return classes, zones
+
+
+def placement_problem(
+    config: WorldConfig,
+    scoring: ScoringConfig,
+    n_objects: int,
+    *,
+    drone_radius_m: float | None = None,
+) -> str | None:
+    """Why no world of N objects can be drawn, whatever the seed, or None where one may be.
+
+    Where an object's smallest keep-out (the smallest radius plus its zone) exceeds the room
+    the volume leaves from both the start and the goal (``_room_m``), no draw can clear them:
+    one line naming the parameters that decide it. Nothing is drawn; a budget that runs out
+    (``world.max_redraws``) shows only when the world is drawn.
+    """
+    if n_objects < 1:
+        return None
+    if scoring.zone_to == "surface" and drone_radius_m is None:
+        raise ValueError("zones measured to the drone's surface need the drone's radius")
+    offset = scoring.centre_offset_m(drone_radius_m or 0.0)
+    n_id, n_ood, _ = class_counts(n_objects)
+    room = _room_m(config)
+    lo = config.radius_range_m[0]
+    for code, first, count in ((ID, 0, n_id), (OOD, n_id, n_ood)):  # objects come in that order
+        zone = scoring.zone(TRUE_CLASSES[code])
+        if count and zone is not None and lo + zone + offset > room:
+            return _placement_problem(config, scoring, first, code, zone + offset, room)
+    return None
 
 
 def _room_m(config: WorldConfig) -> float:
@@ -170,7 +208,7 @@ def _room_m(config: WorldConfig) -> float:
 
 
 def _placement_problem(
-    config: WorldConfig, scoring: ScoringConfig, i: int, code: int, zones: np.ndarray, room: float
+    config: WorldConfig, scoring: ScoringConfig, i: int, code: int, zone: float, room: float
 ) -> str:
     """Why object ``i`` could not be placed, as one line naming the parameters that decide it.
 
@@ -179,7 +217,6 @@ def _placement_problem(
     """
     name = TRUE_CLASSES[code]
     lo, hi = config.radius_range_m
-    zone = float(zones[i])
     surface = (
         " + drone.radius_m (scoring.zone_to = 'surface')" if scoring.zone_to == "surface" else ""
     )

@@ -43,12 +43,24 @@ def add_allow_large(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def check_work(command: str, scenario, objects, *, workers: int, allow: bool) -> None:
-    """Refuse, in one line, work too large to start (``navsim.study.budget``) unless ``allow``.
+def check_work(
+    command: str, scenario, objects, *, workers: int, allow: bool, source: object = None
+) -> None:
+    """Refuse, in one line, worlds that cannot be drawn and work too large to start.
 
     Every command that flies episodes calls it before any work starts, with the N values it
-    will fly and the episodes that run at the same time.
+    will fly and the episodes that run at the same time. An N whose objects no draw can place
+    (``navsim.world.placement_problem``) is always refused; work too large for the checks of
+    ``navsim.study.budget`` unless ``allow``. ``source`` names the scenario in the message
+    (its file; default its name).
     """
+    from navsim.world import placement_problem
+
+    for n in sorted(set(objects)):
+        problem = placement_problem(scenario.world, scenario.scoring, n,
+                                    drone_radius_m=scenario.drone.radius_m)  # fmt: skip
+        if problem is not None:
+            raise UsageError(f"navsim {command}: {source or scenario.name}: {problem} (N = {n})")
     if allow:
         return
     from navsim.study.budget import work_problem

@@ -103,7 +103,8 @@ def _run(args: argparse.Namespace) -> int:
     problem = range_coverage_problem(agent.model, sensor.range_m)
     if problem is not None:
         raise UsageError(f"navsim run: --agent: {problem}")
-    check_work("run", scenario, [args.objects], workers=1, allow=args.allow_large)
+    check_work("run", scenario, [args.objects], workers=1, allow=args.allow_large,
+               source=args.scenario or "default scenario")  # fmt: skip
     try:
         generated_world(scenario, args.objects, args.seed)  # cached: the episode flies this one
     except ValueError as exc:  # a world that cannot be drawn names the parameter that decides it
@@ -265,7 +266,8 @@ def _sweep(args: argparse.Namespace) -> int:
         raise UsageError(f"navsim sweep: {exc}") from None
     episodes = len(grid(spec))
     workers = 1 if args.backend == "dask" else worker_count(args.jobs, episodes)
-    check_work("sweep", spec.scenario, spec.objects, workers=workers, allow=args.allow_large)
+    check_work("sweep", spec.scenario, spec.objects, workers=workers, allow=args.allow_large,
+               source=spec.path)  # fmt: skip
     if args.backend == "dask":
         _check_scheduler(args.scheduler)
     print(

@@ -115,6 +115,11 @@ CASES = {
         ["run", "--scenario", "{tmp}/huge.toml"],
         "= 192,000,000 cells (world.size_m",
     ),
+    "sweep-world-cannot-be-drawn": (
+        ["sweep", "{tmp}/crowded.toml", "--out", "{tmp}/o"],
+        "{tmp}/crowded.toml: object 5 (ood) could not be placed clear of the start and goal: its "
+        "keep-out of 1000.5 to 1001.5 m",
+    ),
     "run-goal-at-start": (
         ["run", "--scenario", "{tmp}/short.toml"],
         "world.goal_m: world.goal_m must lie farther",
@@ -234,6 +239,9 @@ def _write_inputs(tmp_path: Path) -> None:
     (tmp_path / "d.csv").write_text("true,predicted\nid,id\nood,ood\nbg,bg\n")
     (tmp_path / "huge.toml").write_text(
         '[agents]\noracle = "oracle"\n[world]\nsize_m = [8000.0, 8000.0, 24.0]\n'
+    )
+    (tmp_path / "crowded.toml").write_text(
+        '[agents]\noracle = "oracle"\n[sweep]\nobjects = [0, 15]\n[scoring]\nzone_ood_m = 1000.0\n'
     )
     (tmp_path / "short.toml").write_text(
         '[agents]\noracle = "oracle"\n[world]\ngoal_m = [3.0, 40.0, 12.0]\n'
