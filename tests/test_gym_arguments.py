@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from conftest import SMALL
 from gymnasium.utils.env_checker import check_env
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import navsim
 from navsim.agents import resolve_agent
@@ -210,3 +212,48 @@ def test_a_bad_sweep_argument_is_refused_naming_it_before_anything_is_written(ca
         kwargs[key] = value.format(tmp=tmp_path) if isinstance(value, str) else value
     _refused(error, name, lambda: run_sweep(kwargs.pop("spec"), kwargs.pop("folder"), **kwargs))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+ARGUMENT_VALUES = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(2**70), max_value=2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
+    st.lists(st.integers(), max_size=3),
+    st.dictionaries(st.text(max_size=4), st.integers(), max_size=2),
+)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(
+    name=st.sampled_from(["scenario", "agent", "n_objects", "observation", "reward"]),
+    value=ARGUMENT_VALUES,
+)
+def test_any_constructor_argument_builds_or_is_refused_naming_it(name, value):
+    try:
+        env = NavigateEnv(**{name: value})
+    except (TypeError, ValueError) as exc:
+        message = str(exc)
+        assert name in message and "\n" not in message, message
+        return
+    assert env.observation_space is not None  # accepted: a valid value of its domain
+    if name == "n_objects":
+        assert isinstance(value, int) and 1 <= value <= MAX_OBJECTS
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(
+    weight=st.sampled_from(
+        ["progress", "step_cost", "zone_penalty", "collision_penalty", "goal_bonus"]
+    ),  # fmt: skip
+    value=ARGUMENT_VALUES,
+)
+def test_any_reward_weight_is_finite_or_refused_naming_it(weight, value):
+    try:
+        reward = Reward(**{weight: value})
+    except (TypeError, ValueError) as exc:
+        message = str(exc)
+        assert weight in message and "\n" not in message, message
+        return
+    assert math.isfinite(getattr(reward, weight))
