@@ -1,5 +1,8 @@
 """The Gymnasium environment: the checker, the limits, and navsim run reproduced through it."""
 
+import subprocess
+import sys
+
 import gymnasium
 import numpy as np
 import pytest
@@ -102,3 +105,28 @@ def test_the_reward_counts_progress_and_believed_zones():
     assert first == pytest.approx(-env.reward_weights.step_cost)  # at rest: only the cost
     _, moving, *_ = env.step(np.array([2.5, 0.0, 0.0]))  # toward the goal (+x)
     assert moving > 0
+
+
+@pytest.mark.parametrize(
+    "imports",
+    [
+        "import navsim; import gymnasium",
+        "import gymnasium; import navsim",
+        "import navsim; from gymnasium import spaces; import gymnasium",
+        "import navsim.gym; import gymnasium",
+    ],
+)
+def test_the_environment_is_registered_whichever_is_imported_first(imports):
+    code = f"{imports}; print(navsim.ENV_ID in gymnasium.registry)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "True"
+
+
+def test_the_command_line_imports_neither_gymnasium_nor_numpy_to_start():
+    code = "import navsim.cli.main, sys; print(sorted({'gymnasium', 'numpy'} & set(sys.modules)))"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"

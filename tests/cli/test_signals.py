@@ -23,9 +23,10 @@ defined), even though the command caught it."""
 def _before_main(err: str) -> bool:
     """A traceback of an interrupt that came before ``navsim.cli.main.main`` was called.
 
-    Mostly while ``import navsim`` imports gymnasium (and numpy, about 0.3 s, longer on a busy
-    machine), before any code of ``navsim.cli`` runs: Python's own traceback, which the CLI
-    cannot prevent. One from inside ``main`` has a frame ``in main`` and fails the test.
+    The interpreter's start-up and ``import navsim.cli.main`` (tens of milliseconds: navsim
+    imports neither gymnasium nor numpy to start), before any code of ``navsim.cli`` runs:
+    Python's own traceback, which the CLI cannot prevent. One from inside ``main`` has a frame
+    ``in main`` and fails the test.
     """
     return "Traceback" in err and ", in main\n" not in err
 
@@ -42,7 +43,7 @@ def _sweep(out: Path, *args: str) -> subprocess.Popen:
 @pytest.mark.parametrize(
     "delay_s",
     [
-        0.2,  # importing navsim (usually still gymnasium's import: see _before_main)
+        0.2,  # the first imports (see _before_main)
         0.6,  # building the parser
         1.5,  # loading the scenario, checking the folder
         3.0,  # the sweep's first episodes
@@ -56,7 +57,7 @@ def test_an_interrupt_at_any_moment_ends_quietly(delay_s, tmp_path):
     sweep.send_signal(signal.SIGINT)
     _, err = sweep.communicate(timeout=60)
     if _before_main(err):
-        pytest.xfail("the interrupt came before navsim.cli ran (import navsim: gymnasium)")
+        pytest.xfail("the interrupt came before navsim.cli ran (the interpreter's start-up)")
     assert not any(noise in err for noise in NOISE), err
     assert sweep.returncode in INTERRUPTED, err
     assert "interrupted" in err.splitlines()[-1]
