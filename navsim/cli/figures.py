@@ -140,7 +140,11 @@ def _plot(args: argparse.Namespace) -> int:
         objects_range = parse_objects_range(args.objects_range)
     except ValueError as exc:
         raise UsageError(f"navsim plot: --objects-range: {exc}") from None
-    agents = [a for a in args.agents.split(",") if a] if args.agents else None
+    agents = None if args.agents is None else args.agents.split(",")
+    if agents is not None and (not all(agents) or len(set(agents)) != len(agents)):
+        raise UsageError(
+            f"navsim plot: --agents: expected one or more distinct names, got {agents!r}"
+        )
     data = read_sweep(args.out)
     stored = list(data.summary.get("agent", []))
     unknown = [a for a in agents or () if a not in stored]

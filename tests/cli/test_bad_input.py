@@ -93,6 +93,14 @@ CASES = {
     "plot-corrupt-store": (["plot", "{tmp}/corrupt"], "not a navsim results store"),
     "compare-corrupt-store": (["compare", "{tmp}/corrupt"], "not a navsim results store"),
     "compare-empty-database": (["compare", "{tmp}/empty"], "not a navsim results store"),
+    "plot-agents-empty": (
+        ["plot", "{store}", "--agents", "", "--out-dir", "{tmp}/figs"],
+        "navsim plot: --agents: expected one or more distinct names, got ['']",
+    ),
+    "plot-agents-repeated": (
+        ["plot", "{store}", "--agents", "oracle,oracle", "--out-dir", "{tmp}/figs"],
+        "--agents: expected one or more distinct names",
+    ),
     "plot-out-dir-is-a-file": (
         ["plot", "{store}", "--out-dir", "{tmp}/afile"],
         "--out-dir: {tmp}/afile is a file",
