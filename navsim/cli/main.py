@@ -602,6 +602,12 @@ def build_parser() -> argparse.ArgumentParser:
             "episodes in MuJoCo driven by a confusion matrix over known / unknown / background."
         ),
     )
+    from navsim import __version__
+
+    parser.add_argument(
+        "--version", action="version", version=f"navsim {__version__}",
+        help="print navsim's version and exit",
+    )  # fmt: skip
     subparsers = parser.add_subparsers(
         dest="command", metavar="COMMAND", parser_class=OneLineParser
     )

@@ -1,6 +1,7 @@
 import json
 import shutil
 import subprocess
+import sys
 
 import pytest
 
@@ -72,3 +73,12 @@ def test_run_flies_a_scenario_files_parameters(capsys, tmp_path):
     assert record["outcome"] == "timeout" and record["time_s"] == 5.0
     assert main(["run", "--scenario", str(tmp_path / "missing.toml")]) == 2
     assert "missing.toml" in capsys.readouterr().err
+
+
+def test_version_prints_the_installed_distributions_version():
+    from importlib.metadata import version
+
+    done = subprocess.run([sys.executable, "-m", "navsim", "--version"], capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    assert done.returncode == 0 and done.stderr == ""
+    assert done.stdout.strip() == f"navsim {version('navsim-openset')}"
