@@ -104,6 +104,27 @@ PROVENANCE_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 """Per provenance kind: (required keys, optional keys) besides ``kind``."""
 
 
+INTERVAL_SLACK = 1e-9
+"""How far outside its interval a probability may lie and still count as inside (rounding)."""
+
+
+def _outside_intervals(matrix: np.ndarray, intervals: np.ndarray, labels: list[str]) -> str:
+    """The cells whose probability lies outside its [low, high] (``true->label p [lo, hi]``).
+
+    A note, not an error: a percentile bootstrap of a rule refitted in each resample (the
+    novelty-recall operating point) need not bracket the point estimate, so such a file is
+    valid; one typed by hand that excludes its own numbers is more likely a typo.
+    """
+    cells = []
+    for i, true_class in enumerate(TRUE_CLASSES):
+        for j, label in enumerate(labels):
+            low, high = intervals[i, j]
+            p = matrix[i, j]
+            if p < low - INTERVAL_SLACK or p > high + INTERVAL_SLACK:
+                cells.append(f"{true_class}->{label} {p:.3g} outside [{low:g}, {high:g}]")
+    return ", ".join(cells)
+
+
 class ModelFileError(ValueError):
     """A perception-model file that cannot be used; ``messages`` holds one line per problem."""
 
@@ -317,6 +338,10 @@ class _Validator:
 
         if range_note:
             notes.append(range_note)
+        if matrix is not None and intervals is not None:
+            outside = _outside_intervals(matrix, intervals, labels)
+            if outside:
+                notes.append(f"interval95 excludes the probability it is given for: {outside}")
         if self.errors:
             raise ModelFileError(self.errors)
         kind = label_kind(labels)

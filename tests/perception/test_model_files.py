@@ -177,6 +177,22 @@ def test_renormalization_tolerance_is_0005(tmp_path, row, ok):
             read_model_file(path)
 
 
+def test_an_interval_that_excludes_its_own_probability_is_said(tmp_path):
+    path = rounded_rows_file(tmp_path, "[0.1, 0.8, 0.1]")
+    intervals = (
+        "[interval95]\nid = [[0.9, 1], [0, 0.1], [0, 0.1]]\n"
+        "ood = [[0.05, 0.15], [0.85, 0.95], [0.05, 0.15]]\nbg = [[0, 0.1], [0, 0.1], [0.9, 1]]\n"
+    )
+    path.write_text(path.read_text() + intervals)
+    (note,) = read_model_file(path).notes
+    assert (
+        note
+        == "interval95 excludes the probability it is given for: ood->ood 0.8 outside [0.85, 0.95]"
+    )
+    path.write_text(path.read_text().replace("[0.85, 0.95]", "[0.75, 0.85]"))
+    assert read_model_file(path).notes == ()
+
+
 def test_exact_rows_have_no_note():
     assert read_model_file(SHIPPED_DIR / "oracle.toml").notes == ()
 
