@@ -124,9 +124,27 @@ def run_cell(
             scenario, agent, n_objects=cell.n_objects, seed=cell.seed, planner=planner,
             controller=controller,
         )  # fmt: skip
-    except Exception:  # noqa: BLE001 - the sweep records every failure and goes on
+    except Exception as exc:  # noqa: BLE001 - the sweep records every failure and goes on
+        if caused_by_interrupt(exc):
+            raise KeyboardInterrupt from None  # a Ctrl-C that compiled code wrapped: stop
         return {**key, "status": "error", "error": traceback.format_exc()}
     return {**result.to_dict(), **key, "status": "ok", "error": None}
+
+
+def caused_by_interrupt(exc: BaseException) -> bool:
+    """True when a KeyboardInterrupt is among the causes of ``exc``.
+
+    A Ctrl-C that lands while compiled code calls back into Python (numba unpickling a
+    constant, say) comes out as a ``SystemError`` whose cause is the interrupt: that is the
+    user stopping the sweep, not an episode failing.
+    """
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def lost_row(scenario_hash: str, agent: Agent, cell: Cell, lost: Lost) -> dict:

@@ -90,6 +90,31 @@ def test_grid_is_n_major_with_complete_seed_pairs():
         }
 
 
+def _wrapped_interrupt(scenario):
+    """A planner factory hit by Ctrl-C inside compiled code: a SystemError caused by it."""
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as interrupt:
+        raise SystemError("returned a result with an exception set") from interrupt
+
+
+def _plain_failure(scenario):
+    raise SystemError("a genuine failure")
+
+
+def test_an_interrupt_wrapped_by_compiled_code_stops_the_cell_instead_of_failing_it():
+    from navsim.stages import Stages
+
+    spec = load_scenario(SMALL)
+    oracle, cell = spec.agents["oracle"], Cell("oracle", 0, 0)
+    with pytest.raises(KeyboardInterrupt):
+        run_cell(spec.scenario, spec.content_hash, oracle, cell,
+                 Stages("hit", planner=_wrapped_interrupt))  # fmt: skip
+    row = run_cell(spec.scenario, spec.content_hash, oracle, cell,
+                   Stages("broken", planner=_plain_failure))  # fmt: skip
+    assert row["status"] == "error" and "a genuine failure" in row["error"]
+
+
 def test_run_cell_turns_a_failure_into_an_error_row():
     spec = load_scenario(FAILING)
     row = run_cell(spec.scenario, spec.content_hash, spec.agents["oracle"], Cell("oracle", 15, 0))
