@@ -10,6 +10,18 @@ TESTS = Path(__file__).parent
 SCENARIO_CORPUS = TESTS / "scenarios"
 """Scenario files of the tests: the malformed corpus, small.toml and the models they use."""
 SMALL = SCENARIO_CORPUS / "small.toml"
+
+
+def one_episode_store(out: Path) -> Path:
+    """``out``: a finished sweep folder of one oracle episode of small.toml (N = 0, seed 0)."""
+    from navsim.study.scenario import load_scenario, with_overrides
+    from navsim.study.sweep import run_sweep
+
+    spec = with_overrides(load_scenario(SMALL), agents=["oracle"], objects=[0], seeds=1)
+    assert run_sweep(spec, out, jobs=1, progress=False).errors == 0
+    return out
+
+
 FIXTURES = TESTS / "fixtures"
 
 

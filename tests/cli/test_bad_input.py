@@ -10,21 +10,16 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import SMALL
+from conftest import SMALL, one_episode_store
 
 from navsim.cli.main import build_parser, main
 from navsim.perception.library import SHIPPED_DIR
-from navsim.study.scenario import load_scenario, with_overrides
-from navsim.study.sweep import run_sweep
 
 
 @pytest.fixture(scope="module")
 def store(tmp_path_factory) -> Path:
     """A finished one-episode sweep folder."""
-    out = tmp_path_factory.mktemp("store") / "sweep"
-    spec = with_overrides(load_scenario(SMALL), agents=["oracle"], objects=[0], seeds=1)
-    assert run_sweep(spec, out, jobs=1, progress=False).errors == 0
-    return out
+    return one_episode_store(tmp_path_factory.mktemp("store") / "sweep")
 
 
 def _unwritable(tmp_path: Path) -> Path:

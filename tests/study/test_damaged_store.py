@@ -8,7 +8,7 @@ from contextlib import closing
 from pathlib import Path
 
 import pytest
-from conftest import SMALL
+from conftest import SMALL, one_episode_store
 
 from navsim.cli.main import main
 from navsim.study.results import read_sweep
@@ -30,10 +30,7 @@ COMMANDS = {
 @pytest.fixture(scope="module")
 def store(tmp_path_factory) -> Path:
     """A finished one-episode sweep folder, never damaged itself: each case damages a copy."""
-    out = tmp_path_factory.mktemp("store") / "sweep"
-    spec = with_overrides(load_scenario(SMALL), agents=["oracle"], objects=[0], seeds=1)
-    assert run_sweep(spec, out, jobs=1, progress=False).errors == 0
-    return out
+    return one_episode_store(tmp_path_factory.mktemp("store") / "sweep")
 
 
 def _sql(statement: str):
