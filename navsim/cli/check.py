@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 
 from navsim.cli.argtypes import (
     UsageError,
@@ -70,13 +71,19 @@ def add_parser(subparsers) -> None:
     check.add_argument(
         "--json", action="store_true", help="print settings, summaries and queries as JSON"
     )
+    check.add_argument(
+        "--no-progress", action="store_true", help="no progress bar (on stderr) while checking"
+    )
     add_allow_large(check)
     check.set_defaults(handler=_check_planner)
 
 
 def _check_planner(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
     from navsim.agents import resolve_agent
     from navsim.config import Scenario
+    from navsim.kernels import CHECK_MODULES, announce
     from navsim.planner import check
 
     scenario = Scenario()
@@ -104,16 +111,18 @@ def _check_planner(args: argparse.Namespace) -> int:
             f"{args.worlds} worlds per N (seeds {seeds.start}..{seeds.stop - 1})"
         )
         print(_HEADER, flush=True)
+    announce(CHECK_MODULES)
     summaries, queries = [], []
     for n in args.objects:
-        checks = check.check_worlds(
-            scenario,
-            n,
-            seeds,
-            agent=args.agent,
-            planner=args.planner,
-            time_limit_s=args.time_limit,
-        )
+        bar = tqdm(
+            total=args.worlds, desc=f"N={n}: worlds", unit="world", file=sys.stderr,
+            leave=False, disable=args.no_progress, dynamic_ncols=True,
+        )  # fmt: skip
+        with bar:
+            checks = check.check_worlds(
+                scenario, n, seeds, agent=args.agent, planner=args.planner,
+                time_limit_s=args.time_limit, on_world=lambda _seed, bar=bar: bar.update(1),
+            )  # fmt: skip
         summary = check.summarize(n, checks)
         summaries.append(summary)
         queries.extend(checks)

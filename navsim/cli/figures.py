@@ -287,18 +287,25 @@ def _render(args: argparse.Namespace) -> int:
     except RenderUnavailable as exc:
         raise UsageError(f"navsim render: {exc}") from None
     agent = _resolve("render", args.agent)
+    from tqdm import tqdm
+
+    from navsim.kernels import announce
+
+    announce()
+    print(f"navsim render: flying {args.agent} N={args.objects} seed={args.seed}", file=sys.stderr)
+    bar = tqdm(desc="frames", unit="frame", file=sys.stderr, leave=False, dynamic_ncols=True)
+
+    def drawn(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
     try:
-        result = render_episode(
-            scenario,
-            agent,
-            n_objects=args.objects,
-            seed=args.seed,
-            out=args.out,
-            frames=args.frames,
-            width=args.width,
-            height=args.height,
-            fps=args.fps,
-        )
+        with bar:
+            result = render_episode(
+                scenario, agent, n_objects=args.objects, seed=args.seed, out=args.out,
+                frames=args.frames, width=args.width, height=args.height, fps=args.fps,
+                on_frame=drawn,
+            )  # fmt: skip
     except RenderUnavailable as exc:
         raise UsageError(f"navsim render: {exc}") from None
     record = result.record

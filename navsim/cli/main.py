@@ -105,6 +105,9 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(f"navsim run: --agent: {problem}")
     check_work("run", scenario, [args.objects], workers=1, allow=args.allow_large,
                source=args.scenario or "default scenario")  # fmt: skip
+    from navsim.kernels import announce
+
+    announce()
     try:
         generated_world(scenario, args.objects, args.seed)  # cached: the episode flies this one
     except ValueError as exc:  # a world that cannot be drawn names the parameter that decides it
@@ -270,9 +273,17 @@ def _sweep(args: argparse.Namespace) -> int:
                source=spec.path)  # fmt: skip
     if args.backend == "dask":
         _check_scheduler(args.scheduler)
+    if until is None:
+        seeds_text = f"{spec.seeds} seeds = {episodes} episodes"
+    else:
+        most = len(spec.run_agents) * len(spec.objects) * args.max_seeds
+        seeds_text = (
+            f"up to {args.max_seeds} seeds in blocks of {args.seed_block} = at most {most} "
+            f"episodes, until every {args.halfwidth_metric} half-width <= {args.until_halfwidth:g}"
+        )
     print(
         f"navsim sweep: {spec.scenario.name} ({spec.path}): {len(spec.run_agents)} agents x "
-        f"N {list(spec.objects)} x {spec.seeds} seeds = {episodes} episodes -> {out}",
+        f"N {list(spec.objects)} x {seeds_text} -> {out}",
         file=sys.stderr,
     )
     from navsim.cli.interrupts import StopOnInterrupt, resume_command

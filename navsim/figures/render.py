@@ -436,6 +436,7 @@ def render_episode(
     width: int = 640,
     height: int = 480,
     fps: float = DEFAULT_FPS,
+    on_frame: Callable[[int, int], None] | None = None,
 ) -> RenderResult:
     """Fly one episode and render it with the chase camera to ``out`` (.mp4, .gif or .png).
 
@@ -450,6 +451,7 @@ def render_episode(
         width: frame width in pixels.
         height: frame height in pixels.
         fps: frames per second of a video.
+        on_frame: called as ``on_frame(done, total)`` after each frame is drawn (progress).
 
     Raises:
         RenderUnavailable: no usable OpenGL backend or encoder (one line saying what to install).
@@ -468,11 +470,16 @@ def render_episode(
     record = replay.result
     title = f"{record['agent']}  N={n_objects}  seed={seed}"
     end = f"   {record['outcome']}" + ("  UNSAFE" if record["unsafe"] else "")
-    captioned = (
-        _caption(image, [title, f"t = {t:5.1f} s" + (end if t >= times[-1] - 1e-9 else "")])
-        for t, image in render_frames(replay, scenario.drone, times, width=width, height=height)
-    )
-    count = write_frames(captioned, out, fps=fps)
+
+    def captioned() -> Iterator[np.ndarray]:
+        frames = render_frames(replay, scenario.drone, times, width=width, height=height)
+        for done, (t, image) in enumerate(frames, start=1):
+            last = t >= times[-1] - 1e-9
+            yield _caption(image, [title, f"t = {t:5.1f} s" + (end if last else "")])
+            if on_frame is not None:
+                on_frame(done, len(times))
+
+    count = write_frames(captioned(), out, fps=fps)
     return RenderResult(out, count, int(width), int(height), backend, record)
 
 

@@ -30,6 +30,7 @@ import joblib
 from navsim.agents import Agent
 from navsim.config import Scenario
 from navsim.episode import run_episode
+from navsim.kernels import compile_for
 from navsim.stages import Stages
 from navsim.study.scenario import ScenarioFile
 from navsim.study.store import ResultStore, check_folder
@@ -326,20 +327,20 @@ def _run(
     done = store.done_keys(scenario_hash)
     cells = grid(spec)
     todo = [c for c in cells if (c.agent, c.n_objects, c.seed) not in done]
+    if todo and client is None:
+        _compile_first(spec, todo)  # before the clock starts: the rate is the episodes'
     start = time.perf_counter()
     outcome = SweepOutcome(
         total=len(cells), skipped=len(cells) - len(todo), ran=0, errors=0, elapsed_s=0.0,
         workers=0 if client is not None else worker_count(jobs, len(todo)),
     )  # fmt: skip
-    bar = _progress_bar(len(todo), progress)
+    bar = SweepBar(len(todo), progress, wave=max(1, outcome.workers))
     rows = _execute(spec, scenario_hash, todo, jobs, client, episode_timeout_s, stages)
     try:
         for row in rows:
             store.put(row)
             _count(outcome, row)
-            bar.update(1)
-            if outcome.errors:
-                bar.set_postfix(errors=outcome.errors)
+            bar.finished(errors=outcome.errors)
     except KeyboardInterrupt:
         outcome.interrupted = True
     finally:
@@ -396,15 +397,61 @@ def _execute(
             yield row
 
 
-def _progress_bar(total: int, enabled: bool):
-    from tqdm import tqdm
+def _compile_first(spec: ScenarioFile, todo: list[Cell]) -> None:
+    """Compile the kernels here, once, when numba's cache lacks them (``navsim.kernels``).
 
-    return tqdm(
-        total=total,
-        unit="ep",
-        desc="episodes",
-        file=sys.stderr,
-        disable=not enabled,
-        dynamic_ncols=True,
-        smoothing=0.05,
-    )
+    Else every local worker compiles the same kernels at the same time, silently. The episode
+    this flies is discarded; one that fails leaves the failure to the sweep's own rows.
+    """
+    first = min(todo, key=lambda c: (c.n_objects, c.seed))
+    try:
+        compile_for(spec.scenario, spec.agents[first.agent], first.n_objects)
+    except Exception:  # noqa: BLE001 - the sweep's own episode records it
+        pass
+
+
+class SweepBar:
+    """The sweep's progress bar on stderr, with the time left once a rate has been measured.
+
+    The rate is counted from the first finished episode on (so neither starting the workers
+    nor compiling is in it), and the time left is shown only once a further ``wave`` episodes
+    (one per worker) have finished since: before that there is no rate, and no guess is shown.
+    """
+
+    def __init__(self, total: int, enabled: bool, *, wave: int = 1) -> None:
+        from tqdm import tqdm
+
+        self.wave = wave
+        self.first: tuple[int, float] | None = None
+        self.bar = tqdm(
+            total=total,
+            unit="ep",
+            desc="episodes",
+            file=sys.stderr,
+            disable=not enabled,
+            dynamic_ncols=True,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]",
+        )
+
+    def finished(self, *, errors: int = 0) -> None:
+        """One more episode finished; ``errors`` is the count of failed ones so far."""
+        now, done = time.perf_counter(), self.bar.n + 1
+        if self.first is None:
+            self.first = (done, now)
+        parts = [self.left(done, now), f"errors={errors}" if errors else ""]
+        self.bar.set_postfix_str(", ".join(p for p in parts if p), refresh=False)
+        self.bar.update(1)
+
+    def left(self, done: int, now: float) -> str:
+        """``'12:34 left'`` once a rate exists, else ``''``."""
+        if self.first is None or done - self.first[0] < self.wave or done >= self.bar.total:
+            return ""
+        rate = (done - self.first[0]) / max(now - self.first[1], 1e-9)
+        seconds = int(round((self.bar.total - done) / rate))
+        hours, rest = divmod(seconds, 3600)
+        clock = f"{rest // 60:02d}:{rest % 60:02d}"
+        return f"{hours}:{clock} left" if hours else f"{clock} left"
+
+    def close(self) -> None:
+        """Close the bar (its last state stays on the terminal)."""
+        self.bar.close()

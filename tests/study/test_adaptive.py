@@ -91,6 +91,10 @@ def test_it_stops_by_the_rule_re_derived_from_the_store(adaptive):
             assert done  # it stopped before --max-seeds only because the target was met
         assert f"{k} seeds: widest safe_mission half-width {widths.max():.3f}" in err
     assert ("done" in err) == (seeds < 6)
+    # the header gives the planned maximum, not the first block
+    most = len(spec.run_agents) * len(spec.objects) * 6
+    assert f"x up to 6 seeds in blocks of 2 = at most {most} episodes" in err
+    assert "until every safe_mission half-width <= 0.3 ->" in err
 
 
 def test_it_equals_a_plain_sweep_of_the_final_seed_count(adaptive, tmp_path):

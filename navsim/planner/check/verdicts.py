@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -369,8 +370,12 @@ def check_worlds(
     agent: str = "oracle",
     planner: str = "bitstar",
     time_limit_s: float = 1.0,
+    on_world: Callable[[int], None] | None = None,
 ) -> list[QueryCheck]:
-    """`check_query` on the generated world of every seed at one N, under an agent's belief."""
+    """`check_query` on the generated world of every seed at one N, under an agent's belief.
+
+    ``on_world(seed)`` is called after each world is checked (progress).
+    """
     checks = []
     for seed in seeds:
         world = scenario_world(scenario, n_objects, seed)
@@ -380,6 +385,8 @@ def check_worlds(
                 scenario, world, radii, seed=seed, planner=planner, time_limit_s=time_limit_s
             )
         )
+        if on_world is not None:
+            on_world(seed)
     return checks
 
 
