@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from navsim.cli.argtypes import (
@@ -36,7 +37,8 @@ def add_parsers(subparsers) -> None:
             "the upper bound) and completion, unsafe rate and median time against N, from "
             "OUT's results store; write each as PNG and SVG into OUT/figures and the one-file "
             "report OUT/report.html, or both into --out-dir (which a subset chosen with "
-            "--agents or --objects-range needs: the sweep's own figures and report stay)."
+            "--agents or --objects-range needs: the sweep's own figures and report stay, and "
+            "a --out-dir of OUT or OUT/figures is refused for a subset unless --force)."
         ),
     )
     plot.add_argument("out", metavar="OUT", help="a results folder written by navsim sweep")
@@ -54,6 +56,12 @@ def add_parsers(subparsers) -> None:
         "OUT/report.html; required with --agents or another --objects-range)",
     )
     plot.add_argument("--no-html", action="store_true", help="do not write report.html")
+    plot.add_argument(
+        "--force",
+        action="store_true",
+        help="let a subset's figures and report replace the sweep's own (a --out-dir of OUT "
+        "or OUT/figures)",
+    )
     plot.set_defaults(handler=_plot)
 
     episode = subparsers.add_parser(
@@ -159,6 +167,14 @@ def _plot(args: argparse.Namespace) -> int:
             f"its figures and report ({args.out}/figures and {args.out}/report.html stay the "
             "whole sweep's)"
         )
+    subset = agents is not None or objects_range != PLANE_RANGE
+    if subset and args.out_dir is not None and not args.force:
+        own = {Path(args.out).resolve(), (Path(args.out) / "figures").resolve()}
+        if Path(args.out_dir).resolve() in own:
+            raise UsageError(
+                f"navsim plot: --out-dir {args.out_dir}: a subset would replace the sweep's own "
+                f"figures or report in {args.out}; give another folder, or --force"
+            )
     if args.out_dir is not None:
         check_output(check_output_folder, "navsim plot: --out-dir", args.out_dir)
     written = write_sweep_figures(

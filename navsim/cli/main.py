@@ -213,8 +213,13 @@ def _add_sweep(subparsers) -> None:
 
     report = subparsers.add_parser(
         "report",
-        help="write the CSVs and print the summary of a results folder (also a partial one)",
-        description="Rebuild episodes.csv, summary.csv and the summary table from OUT's store.",
+        help="rebuild the CSVs, tables, figures and report.html of a results folder "
+        "(also a partial one)",
+        description=(
+            "Rebuild, from OUT's store, episodes.csv, summary.csv, timings.csv and "
+            "comparison.csv, print the summary, causes and comparison tables, and redraw "
+            "OUT/figures and OUT/report.html (not with --no-figures)."
+        ),
     )
     report.add_argument("out", help="a results folder written by navsim sweep")
     report.add_argument(

@@ -96,6 +96,14 @@ CASES = {
         ["plot", "{store}", "--agents", "oracle,oracle", "--out-dir", "{tmp}/figs"],
         "--agents: expected one or more distinct names",
     ),
+    "plot-subset-over-the-sweeps-figures": (
+        ["plot", "{store}", "--agents", "oracle", "--out-dir", "{store}/figures"],
+        "navsim plot: --out-dir {store}/figures: a subset would replace the sweep's own",
+    ),
+    "plot-subset-over-the-sweeps-report": (
+        ["plot", "{store}", "--objects-range", "0:0", "--out-dir", "{store}"],
+        "or report in {store}; give another folder, or --force",
+    ),
     "plot-out-dir-is-a-file": (
         ["plot", "{store}", "--out-dir", "{tmp}/afile"],
         "--out-dir: {tmp}/afile is a file",

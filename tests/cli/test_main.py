@@ -82,3 +82,15 @@ def test_version_prints_the_installed_distributions_version():
                           text=True, timeout=120)  # fmt: skip
     assert done.returncode == 0 and done.stderr == ""
     assert done.stdout.strip() == f"navsim {version('navsim-openset')}"
+
+
+def test_plot_force_lets_a_subset_replace_the_sweeps_own_figures(tmp_path, capsys):
+    from conftest import one_episode_store
+
+    store = one_episode_store(tmp_path / "s")
+    figures = store / "figures"
+    subset = ["plot", str(store), "--agents", "oracle", "--out-dir", str(figures), "--no-html"]
+    assert main(subset) == 2 and not figures.exists()  # refused without --force
+    capsys.readouterr()
+    assert main([*subset, "--force"]) == 0
+    assert any(p.suffix == ".png" for p in figures.iterdir()) and capsys.readouterr().out.strip()
