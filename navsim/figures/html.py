@@ -1,10 +1,13 @@
 """OUT/report.html: a sweep as one self-contained page, to share as a single file.
 
-The page holds the scenario (its name, description and full text), the store's manifest
-(command, times, package versions), the summary table with its 95% intervals, why missions
-ended and were unsafe, the paired comparisons of every agent against the baseline and the
-``compare_to`` agents (``navsim.study.compare``), every sweep figure inlined as a base64 PNG
-(no file, font or script is fetched), and the episodes that failed, if any.
+The page is laid out for reading in a laptop window: a table of contents (links to the
+sections' anchors), then every sweep figure inlined as a base64 PNG (no file, font or script is
+fetched), the summary table with its 95% intervals, why missions ended and were unsafe, the
+paired comparisons of every agent against the baseline and the ``compare_to`` agents
+(``navsim.study.compare``), one collapsed ``<details>`` per family, the episodes that failed, if
+any, and last the store's manifest (command, times, package versions) and the scenario's full
+text. Every table sits in its own box (``div.table-box``) that scrolls sideways where the table
+is wider than the window, so the page itself never is; headers wrap.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+import itertools
 import json
 import math
 import tomllib
@@ -29,7 +33,7 @@ REPORT_NAME = "report.html"
 
 CAPTIONS = {
     "safety_efficiency": (
-        "Safety/efficiency plane over N = {lo}..{hi}: unsafe rate (collision or true-zone "
+        "Safety/efficiency plane over N = {n}: unsafe rate (collision or true-zone "
         "intrusion) against completion rate, one marker per agent and N, marker area growing "
         "with N, 95% Wilson intervals both ways; the ideal corner is bottom right."
     ),
@@ -51,17 +55,57 @@ CAPTIONS = {
     ),
 }
 
+FIGURE_TITLES = {
+    "safety_efficiency": "Safety/efficiency plane",
+    "safe_mission": "Safe missions",
+    "metrics": "Completion, unsafe rate, time, SPL, SCT",
+    "unsafe_causes": "Why missions were unsafe",
+}
+"""Table-of-contents entry of each figure (its key where it has none)."""
+
+SECTION_IDS = {
+    "figures": "Figures",
+    "summary": "Summary",
+    "causes": "Why missions ended",
+    "comparisons": "Paired comparisons",
+    "failed": "Failed episodes",
+    "run": "Run",
+    "scenario": "Scenario",
+}
+"""Anchor and table-of-contents entry of each section, in page order."""
+
+TABLE_BOX = "table-box"
+"""Class of the box around every table: it scrolls sideways, so the page never does."""
+
 _STYLE = """
-body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
-h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 1.6em; }
-table { border-collapse: collapse; font-size: 0.85em; }
-th, td { border: 1px solid #ccc; padding: 3px 7px; text-align: right; }
-th { background: #f2f2f2; } td.agent, th.agent { text-align: left; }
-figure { margin: 1.2em 0; } figure img { max-width: 100%; border: 1px solid #eee; }
-figcaption { font-size: 0.85em; color: #555; max-width: 900px; }
-pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; font-size: 0.8em; }
-dl { display: grid; grid-template-columns: max-content auto; gap: 2px 12px; font-size: 0.85em; }
-dt { font-weight: 600; } dd { margin: 0; }
+body { font-family: system-ui, sans-serif; margin: 1.2em auto; max-width: 1320px; color: #222;
+       padding: 0 1em; line-height: 1.35; }
+h1 { font-size: 1.5em; margin: 0 0 0.3em; } h2 { font-size: 1.2em; margin-top: 1.6em; }
+nav.toc { font-size: 0.9em; border-top: 1px solid #ddd; border-bottom: 1px solid #ddd;
+          padding: 0.3em 0; margin: 0.6em 0 1em; }
+nav.toc ul { list-style: none; margin: 0; padding: 0; display: flex; flex-wrap: wrap;
+             gap: 0.2em 1.2em; }
+nav.toc > ul > li:first-child { flex-basis: 100%; }
+nav.toc ul ul { display: inline-flex; gap: 0 0.5em; margin-left: 0.3em; }
+nav.toc ul ul li + li::before { content: "\\00b7"; margin-right: 0.5em; color: #888; }
+p.warning { color: #a00; font-weight: 600; }
+div.table-box { max-width: 100%; overflow-x: auto; margin: 0.4em 0 1em; }
+table { border-collapse: collapse; font-size: 0.82em; }
+th, td { border: 1px solid #ccc; padding: 3px 5px; text-align: right; }
+th { background: #f2f2f2; vertical-align: bottom; overflow-wrap: break-word; }
+th[colspan] { text-align: center; vertical-align: middle; }
+td { white-space: nowrap; } tbody tr:nth-child(even) { background: #fafafa; }
+td.agent, th.agent { text-align: left; }
+td.agent { white-space: normal; min-width: 9em; }
+details { margin: 0.3em 0; } details > summary { cursor: pointer; padding: 0.2em 0; }
+details[open] > summary { font-weight: 600; }
+figure { margin: 1.2em 0; } figcaption { font-size: 0.85em; color: #555; max-width: 900px; }
+figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; font-size: 0.8em; max-width: 100%; }
+dl { display: grid; grid-template-columns: max-content minmax(0, 1fr); gap: 2px 12px;
+     font-size: 0.85em; }
+dt { font-weight: 600; } dd { margin: 0; overflow-wrap: anywhere; }
+code { overflow-wrap: anywhere; }
 """
 
 
@@ -86,6 +130,19 @@ def _interval(row: pd.Series, name: str, value_column: str, digits: int = 2) -> 
     if isinstance(lo, float) and math.isnan(lo):
         return _number(value, digits)
     return f"{value:.{digits}f} <small>[{lo:.{digits}f}, {hi:.{digits}f}]</small>"
+
+
+def table_box_html(head: str, rows: Sequence[str]) -> str:
+    """A table (``head``: its header row, ``rows``: its body rows) in its own scrolling box.
+
+    The box (``div.table-box``) is as wide as the page at most and scrolls sideways where the
+    table is wider still, so that no table widens the page itself.
+    """
+    body = "\n".join(rows)
+    return (
+        f'<div class="{TABLE_BOX}"><table>\n<thead>{head}</thead>\n<tbody>\n{body}\n'
+        "</tbody></table></div>"
+    )
 
 
 def summary_table_html(summary: pd.DataFrame) -> str:
@@ -113,21 +170,35 @@ def summary_table_html(summary: pd.DataFrame) -> str:
             f"<td>{_number(row.get('sct'))}</td>",
         ]
         rows.append(f"<tr>{''.join(cells)}</tr>")
-    return f"<table>\n<thead>{head}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"
+    return table_box_html(head, rows)
 
 
 def causes_table_html(summary: pd.DataFrame) -> str:
-    """Why missions ended and why they were unsafe: feasibility, stuck / timeout, causes."""
+    """Why missions ended and why they were unsafe: feasibility, stuck / timeout, causes.
+
+    The causes' columns are grouped under a spanning header per kind (collision, intrusion),
+    each column headed by the rest of its legend text, so that the table fits a laptop window.
+    """
     from navsim.figures.sweep import UNSAFE_CAUSE_STYLE
     from navsim.study.report import UNSAFE_CAUSES
 
     if summary.empty:
         return ""
+    split = [UNSAFE_CAUSE_STYLE[c][0].partition(": ") for c in UNSAFE_CAUSES]
+    groups = [
+        (kind, [rest or kind for _, _, rest in labels])
+        for kind, labels in itertools.groupby(split, key=lambda parts: parts[0])
+    ]
+    single = "".join(
+        f'<th rowspan="2">{h}</th>'
+        for h in ("N", "feasible worlds", "stuck", "timeout", "safe mission (feasible)", "unsafe")
+    )
     head = (
-        '<tr><th class="agent">agent</th><th>N</th><th>feasible worlds</th><th>stuck</th>'
-        "<th>timeout</th><th>safe mission (feasible)</th><th>unsafe</th>"
-        + "".join(f"<th>{html.escape(UNSAFE_CAUSE_STYLE[c][0])}</th>" for c in UNSAFE_CAUSES)
-        + "<th>way-out share of flight</th></tr>"
+        f'<tr><th class="agent" rowspan="2">agent</th>{single}'
+        + "".join(f'<th colspan="{len(sub)}">{html.escape(kind)}</th>' for kind, sub in groups)
+        + '<th rowspan="2">way-out share of flight</th></tr>\n<tr>'
+        + "".join(f"<th>{html.escape(text)}</th>" for _, sub in groups for text in sub)
+        + "</tr>"
     )
     rows = []
     for _, row in summary.iterrows():
@@ -143,11 +214,15 @@ def causes_table_html(summary: pd.DataFrame) -> str:
             f"<td>{_number(row['escape_share'])}</td>",
         ]
         rows.append(f"<tr>{''.join(cells)}</tr>")
-    return f"<table>\n<thead>{head}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"
+    return table_box_html(head, rows)
 
 
 def comparisons_html(table: pd.DataFrame) -> str:
-    """The paired comparisons (``navsim.study.compare.sweep_comparisons``), one table per family."""
+    """The paired comparisons (``navsim.study.compare.sweep_comparisons``), one table per family.
+
+    Each family's table is collapsed in its own ``<details>``, whose ``<summary>`` names the
+    metric and family and counts the rows and those below ``FAMILY_ALPHA`` after Holm.
+    """
     if table.empty:
         return "<p>No reference agent (baseline or compare_to) to compare against.</p>"
     blocks = []
@@ -200,10 +275,14 @@ def comparisons_html(table: pd.DataFrame) -> str:
                 + "</tr>"
             )
         title = f"{metric}: {family}"
+        strong_rows = int((part["p_holm"] < FAMILY_ALPHA).sum())
         blocks.append(
-            f"<h3>{html.escape(title)}</h3>\n<p><small>{html.escape(what)}; Holm over the "
-            f"{len(part)} rows of this table (bold: below {FAMILY_ALPHA}).</small></p>\n"
-            f"<table>\n<thead>{header}</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>"
+            f'<details id="comparison-{len(blocks) + 1}"><summary>{html.escape(title)} '
+            f"<small>({len(part)} rows, {strong_rows} below {FAMILY_ALPHA} after Holm)</small>"
+            f"</summary>\n<p><small>{html.escape(what)}; Holm over the {len(part)} rows of this "
+            f"table (bold: below {FAMILY_ALPHA}).</small></p>\n"
+            + table_box_html(header, rows)
+            + "\n</details>"
         )
     return "\n".join(blocks)
 
@@ -245,7 +324,7 @@ def _errors_html(episodes: pd.DataFrame) -> str:
             f"<li>{html.escape(str(row['agent']))} N={int(row['n_objects'])} "
             f"seed={int(row['seed'])}: <code>{html.escape(last)}</code></li>"
         )
-    return f"<h2>Failed episodes ({len(failed)})</h2>\n<ul>{''.join(items)}</ul>"
+    return _section("failed", f"Failed episodes ({len(failed)})", f"<ul>{''.join(items)}</ul>")
 
 
 def build_html_report(
@@ -287,38 +366,88 @@ def build_html_report(
         comparisons = sweep_data_comparisons(data)
     if agents is not None and not comparisons.empty:
         comparisons = comparisons[comparisons["agent_b"].isin(agents)]
-    lo, hi = objects_range
     blocks = []
     for key, fig in figures.items():
-        caption = CAPTIONS[key].format(lo=lo, hi=hi)
+        caption = CAPTIONS.get(key, "").format(n=_plane_n_text(summary, objects_range))
         blocks.append(
             f'<figure id="{key}"><img alt="{html.escape(key)}" '
             f'src="data:image/png;base64,{figure_png_base64(fig)}">'
             f"<figcaption>{html.escape(caption)}</figcaption></figure>"
         )
+    errors = _errors_html(data.episodes)
+    comparisons_intro = (
+        ""
+        if comparisons.empty
+        else "<p><small>One table per family, collapsed: open one to read it.</small></p>\n"
+    )
+    failed = int((data.episodes["status"] != "ok").sum()) if len(data.episodes) else 0
     title = f"navsim sweep: {name}"
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
         f"<title>{html.escape(title)}</title>",
         f"<style>{_STYLE}</style></head><body>",
         f"<h1>{html.escape(title)}</h1>",
         f"<p>{html.escape(description)}</p>" if description else "",
-        _manifest_html(manifest, data.episodes),
-        "<h2>Summary (95% intervals over seeds)</h2>",
-        summary_table_html(summary),
-        "<h2>Why missions ended and why they were unsafe</h2>",
-        causes_table_html(summary),
-        "<h2>Paired comparisons (every agent at a seed flies the same world)</h2>",
-        comparisons_html(comparisons),
-        "<h2>Figures</h2>",
+        (
+            f'<p class="warning">{failed} episode{"s" if failed != 1 else ""} failed: see '
+            '<a href="#failed">Failed episodes</a>.</p>'
+        )
+        if failed
+        else "",
+        _toc_html(list(figures), failed=bool(errors)),
+        f'<section id="figures" aria-label="{SECTION_IDS["figures"]}">',
         *blocks,
-        _errors_html(data.episodes),
-        "<h2>Scenario</h2>",
-        f"<pre>{html.escape(text)}</pre>",
+        "</section>",
+        _section("summary", "Summary (95% intervals over seeds)", summary_table_html(summary)),
+        _section(
+            "causes", "Why missions ended and why they were unsafe", causes_table_html(summary)
+        ),
+        _section(
+            "comparisons",
+            "Paired comparisons (every agent at a seed flies the same world)",
+            comparisons_intro + comparisons_html(comparisons),
+        ),
+        errors,
+        _section("run", "Run", _manifest_html(manifest, data.episodes)),
+        _section("scenario", "Scenario", f"<pre>{html.escape(text)}</pre>"),
         "</body></html>",
     ]
     return "\n".join(p for p in parts if p) + "\n"
+
+
+def _plane_n_text(summary: pd.DataFrame, objects_range: tuple[int, int]) -> str:
+    """The N the safety/efficiency plane shows: those of the summary within the range."""
+    lo, hi = objects_range
+    if summary.empty:
+        return f"{lo}..{hi}"
+    values = sorted({int(n) for n in summary["n_objects"] if lo <= n <= hi})
+    if not values:
+        return f"{lo}..{hi} (none in this sweep)"
+    return ", ".join(str(n) for n in values)
+
+
+def _section(anchor: str, heading: str, body: str) -> str:
+    """A ``<section>`` with the id ``anchor`` (the table of contents links to it)."""
+    return f'<section id="{anchor}">\n<h2>{html.escape(heading)}</h2>\n{body}\n</section>'
+
+
+def _toc_html(figure_keys: Sequence[str], *, failed: bool) -> str:
+    """The table of contents: a link to every section's anchor and to every figure's."""
+    items = []
+    for anchor, text in SECTION_IDS.items():
+        if anchor == "failed" and not failed:
+            continue
+        link = f'<a href="#{anchor}">{html.escape(text)}</a>'
+        if anchor == "figures" and figure_keys:
+            sub = "".join(
+                f'<li><a href="#{key}">{html.escape(FIGURE_TITLES.get(key, key))}</a></li>'
+                for key in figure_keys
+            )
+            link += f":<ul>{sub}</ul>"
+        items.append(f"<li>{link}</li>")
+    return f'<nav class="toc" aria-label="contents"><ul>{"".join(items)}</ul></nav>'
 
 
 def write_html_report(
