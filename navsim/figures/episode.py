@@ -9,8 +9,11 @@ radius r + zone. It shows:
   and the label's name where it was wrong;
 - the flown trajectory coloured by time, every plan made as a faint line;
 - start, goal (with its radius), the points flown inside a true zone, the collision point and
-  the object hit;
-- a title with the agent, N, seed and the outcome.
+  the object hit, and where a stuck drone came to rest;
+- a legend whose swatches are the colours drawn (a zone swatch per class, in that zone's fill
+  and outline);
+- a title with the agent, N, seed and the outcome (for a stuck drone: since when it was stuck,
+  and when the episode ended).
 
 The trajectory between control steps is the exact double-integrator motion under the held
 acceleration (``p + v t + a t^2 / 2``, which is what the RK4 physics integrates), so points
@@ -63,6 +66,12 @@ and ood objects, 'none' for background). Labels of other names are not judged.""
 
 WRONG_COLOUR = "#e600e6"
 INTRUSION_COLOUR = "#ff1a1a"
+STUCK_COLOUR = "#e67e00"
+"""Edge of the ring marking where a stuck drone came to rest."""
+ZONE_FACE_ALPHA = 0.07
+ZONE_EDGE_ALPHA = 0.35
+"""Opacity of a true zone's fill and outline, both in its class's ``TRUE_COLOURS`` hue (the
+legend's swatch of a zone is drawn with the same two colours)."""
 SAMPLES_PER_STEP = 5
 """Points of the exact motion drawn per control step."""
 
@@ -106,6 +115,17 @@ class EpisodeView:
             right = RIGHT_FOR.get(self.label_names[label])
             out[i] = right is not None and self.classes[i] not in right
         return out
+
+    def stuck_position(self) -> np.ndarray | None:
+        """(3,) where a stuck drone came to rest (m): the flown path at ``stuck_since_s``.
+
+        None for an episode that did not end stuck or whose record lacks the time.
+        """
+        since = self.result.get("stuck_since_s")
+        if self.result.get("outcome") != "stuck" or not isinstance(since, int | float):
+            return None
+        k = min(int(np.searchsorted(self.times_s, since - 1e-9)), len(self.path_m) - 1)
+        return self.path_m[k]
 
     def inside_zones(self) -> np.ndarray:
         """(k,) True where a point of ``path_m`` lies inside any true zone (surface < zone)."""
@@ -226,8 +246,23 @@ def flown_path(
     return times, points
 
 
+STUCK_HOW = {"no_path": "at rest without a path", "no_progress": "no progress"}
+"""How a stuck episode's ``stuck_cause`` reads in the title."""
+
+
+def zone_colours(true_class: str) -> tuple[tuple, tuple]:
+    """(fill, outline) RGBA of a true zone around an object of ``true_class``."""
+    hue = TRUE_COLOURS.get(true_class, "#666666")
+    return to_rgba(hue, ZONE_FACE_ALPHA), to_rgba(hue, ZONE_EDGE_ALPHA)
+
+
 def outcome_text(result: dict) -> str:
-    """One line: agent, N, seed, how the episode ended and its safety verdict."""
+    """One line: agent, N, seed, how the episode ended and its safety verdict.
+
+    A stuck drone's line says when it became stuck (the record's ``stuck_since_s``, s) and
+    why, then when the episode ended (``time_s``, the time limit for a drone at rest):
+    ``"stuck from 57.8 s (at rest without a path), episode ended at 120.0 s"``.
+    """
     if not result:
         return "episode"
     agent, n, seed = (result.get(k, "?") for k in ("agent", "n_objects", "seed"))
@@ -235,7 +270,17 @@ def outcome_text(result: dict) -> str:
     outcome = result.get("outcome", "?")
     time_s = result.get("time_s")
     when = f" at {time_s:.1f} s" if isinstance(time_s, int | float) else ""
-    if outcome == "collision":
+    since = result.get("stuck_since_s")
+    if outcome == "stuck":
+        how = STUCK_HOW.get(result.get("stuck_cause"), result.get("stuck_cause"))
+        what = "stuck"
+        if isinstance(since, int | float):
+            what += f" from {since:.1f} s"
+        if how:
+            what += f" ({how})"
+        if when:
+            when = f", episode ended{when}"
+    elif outcome == "collision":
         cls, index = result.get("collision_class") or "an", result.get("collision_object")
         what = f"COLLISION with {cls} object {index}"
     elif outcome == "goal":
@@ -270,8 +315,8 @@ def _draw_view(
     ax.add_collection(
         PatchCollection(
             zones,
-            facecolors=[to_rgba(TRUE_COLOURS[c], 0.07) for c in zoned_classes],
-            edgecolors=[to_rgba(TRUE_COLOURS[c], 0.35) for c in zoned_classes],
+            facecolors=[zone_colours(c)[0] for c in zoned_classes],
+            edgecolors=[zone_colours(c)[1] for c in zoned_classes],
             linewidths=0.5,
             zorder=1,
             gid="zones",
@@ -375,6 +420,18 @@ def _draw_view(
         zorder=9,
         gid="start",
     )
+    rest = view.stuck_position()
+    if rest is not None:
+        ax.scatter(
+            *rest[[i, j]],
+            s=160,
+            marker="o",
+            facecolors="none",
+            edgecolors=STUCK_COLOUR,
+            linewidths=2.0,
+            zorder=10,
+            gid="stuck",
+        )
     hit = view.result.get("collision_object")
     if view.result.get("outcome") == "collision":
         if hit is not None and 0 <= hit < len(view.radii_m):
@@ -408,13 +465,36 @@ def _draw_view(
     ax.set_ylabel(f"{'xyz'[j]} (m)")
 
 
+def _zone_handles(view: EpisodeView) -> list[Patch]:
+    """A legend swatch per class that has true zones, in the zones' drawn colours and widths."""
+    handles = []
+    for c in TRUE_CLASSES:
+        widths = sorted(
+            {float(z) for k, z in zip(view.classes, view.zones_m) if k == c and np.isfinite(z)}
+        )
+        if not widths:
+            continue
+        face, edge = zone_colours(c)
+        text = ", ".join(f"{w:g}" for w in widths)
+        handles.append(
+            Patch(
+                facecolor=face,
+                edgecolor=edge,
+                linewidth=0.8,
+                label=f"true {c} zone ({text} m)",
+                gid=f"zone-legend:{c}",
+            )
+        )
+    return handles
+
+
 def _legend_handles(view: EpisodeView) -> list:
     handles = [
         Patch(facecolor=TRUE_COLOURS[c], edgecolor="black", linewidth=0.3, label=f"{c} object")
         for c in TRUE_CLASSES
     ]
+    handles += _zone_handles(view)
     handles += [
-        Patch(facecolor="0.5", alpha=0.25, label="true zones (id 3 m, ood 12 m)"),
         Line2D(
             [],
             [],
@@ -465,6 +545,21 @@ def _legend_handles(view: EpisodeView) -> list:
             label="inside a true zone",
         ),
     ]
+    since = view.result.get("stuck_since_s")
+    if view.stuck_position() is not None:
+        handles.append(
+            Line2D(
+                [],
+                [],
+                marker="o",
+                markersize=9,
+                markerfacecolor="none",
+                markeredgecolor=STUCK_COLOUR,
+                markeredgewidth=2.0,
+                linestyle="none",
+                label=f"stuck here from {since:.1f} s",
+            )
+        )
     if view.result.get("outcome") == "collision":
         handles.append(
             Line2D(
@@ -492,8 +587,10 @@ def plot_episode(trace: object, *, scenario: Scenario | None = None) -> Figure:
     Returns:
         A Figure with the two views (Axes titled "top view" and "side view") and a time
         colour bar. Artists carry gids: "objects", "zones", "trajectory", "plan:K",
-        "belief-right", "belief-wrong", "intrusions", "start", "goal", and on a collision
-        "collision" (the contact point) and "collision-object".
+        "belief-right", "belief-wrong", "intrusions", "start", "goal", on a collision
+        "collision" (the contact point) and "collision-object", and where the drone ended
+        stuck "stuck" (where it came to rest). The legend's zone swatches carry
+        "zone-legend:CLASS" and the zones' own fill and outline colours.
     """
     view = episode_view(trace, scenario)
     size = view.size_m

@@ -12,7 +12,21 @@ The figures are those of the paper's navigation study (docs/design.md, section 1
 - the safe-mission rate against N over the whole sweep, one line and 95% band per agent, the
   oracle dashed as the upper bound;
 - completion rate, unsafe rate, median completion time, SPL and SCT against N, one panel each
-  (the efficiency figure).
+  (the efficiency figure), with a panel of notes saying why a line stops where it does;
+- the unsafe rate by cause, one panel per agent.
+
+What a reader can rely on:
+
+- titles come from the data drawn (the N values plotted, the seeds behind them);
+- every agent has its own (colour, marker, line style) for any number of agents
+  (``agent_styles``), and legends sit outside the plotting area;
+- interval bands are translucent with an outline in the agent's colour, so overlapping bands
+  stay apart;
+- a median completion time is drawn with its number of completions n (marker area) and not at
+  all from fewer than ``MIN_COMPLETIONS_FOR_MEDIAN`` completions;
+- where a line has no value at some N, the figure says why (no completed mission, no world
+  admitting a path, no episodes), derived from the table;
+- a causes panel of an agent that was never unsafe says so.
 
 Plotted values are exactly the table's values (no jitter, no smoothing), so a test can read them
 back from the Axes. Artists carry a ``gid`` naming what they show (``"plane:AGENT"``,
@@ -22,6 +36,7 @@ back from the Axes. Artists carry a ``gid`` naming what they show (``"plane:AGEN
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +44,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
+from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
+from matplotlib.legend import Legend
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
@@ -49,6 +66,26 @@ FIGURES_DIR = "figures"
 
 PNG_DPI = 150
 
+MIN_COMPLETIONS_FOR_MEDIAN = 5
+"""Fewest completed episodes (of one agent at one N) whose median completion time is drawn.
+
+A median of one to four completion times says little about the agent (one lucky world sets
+it) and its bootstrap interval is degenerate or spans most of the axis, so the metrics figure
+leaves such a point out and says so in a footnote ("medians of fewer than 5 completions not
+drawn"); the summary table still holds the value."""
+
+BAND_FACE_ALPHA_MAX = 0.12
+"""Opacity of one agent's 95% band where few bands are drawn."""
+
+BANDS_TOTAL_ALPHA = 0.22
+"""Opacity at most of all bands of a panel stacked on one spot: each band's face opacity is
+``1 - (1 - BANDS_TOTAL_ALPHA) ** (1 / agents)`` (capped by ``BAND_FACE_ALPHA_MAX``), so many
+overlapping bands never merge into an opaque block; the band's outline, in the agent's colour,
+keeps it apart from the others."""
+
+BAND_EDGE_ALPHA = 0.45
+"""Opacity of a band's outline (drawn in the agent's colour)."""
+
 _PALETTE = (
     "#1f77b4",
     "#ff7f0e",
@@ -62,19 +99,52 @@ _PALETTE = (
     "#7f7f7f",
 )
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "h")
+_LINESTYLES = ("-", "-.", ":")
+"""Line styles of the non-reference agents, one per block of ``len(_PALETTE)`` agents; the
+dashed style ``--`` is the reference's."""
 _REFERENCE_COLOUR = "#000000"
 _SIZE_RANGE = (30.0, 260.0)
 """Marker areas (points^2) of the smallest and the largest N of the plane."""
+_MEDIAN_AREA = (8.0, 72.0)
+"""Marker areas (points^2) of a median time from no and from every episode completing."""
+_LEGEND_ROWS = 18
+"""Entries per legend column before a legend gets another column."""
 
 
 @dataclass(frozen=True)
 class AgentStyle:
-    """How one agent is drawn: the same in every figure of a sweep."""
+    """How one agent is drawn: the same in every figure of a sweep.
+
+    ``linestyle`` is a matplotlib line style (a name such as ``"-"``, or an (offset, dashes)
+    tuple past the named ones); ``reference`` marks the upper-bound agent (black, dashed).
+    """
 
     colour: str
     marker: str
-    linestyle: str
+    linestyle: str | tuple
     label: str
+    reference: bool = False
+
+
+def _style_of(k: int) -> tuple[str, str, str | tuple]:
+    """The (colour, marker, line style) of the k-th non-reference agent; injective in k.
+
+    Agents 0..9 get ten colours and ten markers, solid; each further block of ten agents
+    reuses the colours with the markers shifted by the block number and the next line style.
+    Two agents with the same colour are a multiple of ten apart; with the same marker too a
+    multiple of 100; with the same named style too a multiple of 300, from where the line
+    style is a dash pattern numbered by the cycle, so no two agents share all three.
+    """
+    colours, markers = len(_PALETTE), len(_MARKERS)
+    block = k // colours
+    colour = _PALETTE[k % colours]
+    marker = _MARKERS[(k + block) % markers]
+    cycle = block // (markers * len(_LINESTYLES))
+    if cycle == 0:
+        linestyle: str | tuple = _LINESTYLES[block % len(_LINESTYLES)]
+    else:  # past 300 agents: a dash pattern per (cycle, named style)
+        linestyle = (0, (float(cycle + 1), 1.5, float(block % len(_LINESTYLES) + 1), 1.5))
+    return colour, marker, linestyle
 
 
 def agent_styles(
@@ -83,10 +153,12 @@ def agent_styles(
     labels: dict[str, str] | None = None,
     upper_bound: str | None = UPPER_BOUND,
 ) -> dict[str, AgentStyle]:
-    """One colour and marker per agent, in order; the upper-bound agent black and dashed.
+    """A distinct (colour, marker, line style) per agent, in order; the upper bound black, dashed.
 
     Styles follow an agent's position in ``agents`` (the scenario's full order), so choosing a
-    subset of agents does not recolour the rest.
+    subset of agents does not recolour the rest. No two agents share all of colour, marker and
+    line style, however many there are (see ``_style_of``): the first ten differ in colour and
+    marker and are solid, the next ten dash-dotted with shifted markers, then dotted, ...
 
     Args:
         agents: every agent of the sweep, in the scenario's order.
@@ -99,11 +171,10 @@ def agent_styles(
     for agent in agents:
         label = labels.get(agent, agent)
         if agent == upper_bound:
-            styles[agent] = AgentStyle(_REFERENCE_COLOUR, "*", "--", label)
+            styles[agent] = AgentStyle(_REFERENCE_COLOUR, "*", "--", label, reference=True)
             continue
-        styles[agent] = AgentStyle(
-            _PALETTE[k % len(_PALETTE)], _MARKERS[k % len(_MARKERS)], "-", label
-        )
+        colour, marker, linestyle = _style_of(k)
+        styles[agent] = AgentStyle(colour, marker, linestyle, label)
         k += 1
     return styles
 
@@ -148,11 +219,51 @@ def _rows(summary: pd.DataFrame, agent: str) -> pd.DataFrame:
     return summary[summary["agent"] == agent].sort_values("n_objects", kind="stable")
 
 
+def _n_values(summary: pd.DataFrame) -> list[int]:
+    """The N values a table holds, increasing."""
+    return sorted(int(n) for n in summary["n_objects"].unique())
+
+
 def _seed_note(summary: pd.DataFrame) -> str:
     if summary.empty:
         return "no episodes"
     lo, hi = int(summary["episodes"].min()), int(summary["episodes"].max())
     return f"{lo} seeds" if lo == hi else f"{lo}-{hi} seeds"
+
+
+def n_text(n_values: Sequence[int]) -> str:
+    """The N values a figure shows, for its title: ``"N = 30, 60, 90"``.
+
+    More than eight values are given as their range and count (``"N = 15..480, 9 values"``).
+    """
+    values = sorted(int(n) for n in n_values)
+    if not values:
+        return "no N"
+    if len(values) > 8:
+        return f"N = {values[0]}..{values[-1]}, {len(values)} values"
+    return "N = " + ", ".join(str(n) for n in values)
+
+
+def n_runs(ns: Sequence[int], order: Sequence[int]) -> str:
+    """N values as runs over the sweep's N order: [90, 120, 180] of 15..240 -> ``"90-180"``."""
+    position = {n: k for k, n in enumerate(order)}
+    ns = sorted(ns, key=lambda n: position.get(n, len(position)))
+    runs: list[list[int]] = []
+    for n in ns:
+        if runs and position.get(n, -9) == position.get(runs[-1][-1], -9) + 1:
+            runs[-1].append(n)
+        else:
+            runs.append([n])
+    return ", ".join(str(r[0]) if len(r) == 1 else f"{r[0]}-{r[-1]}" for r in runs)
+
+
+def completions(rows: pd.DataFrame) -> np.ndarray:
+    """Completed episodes per row: ``completion_rate x episodes`` (exact counts, as integers)."""
+    if rows.empty:
+        return np.zeros(0, dtype=int)
+    rate = rows["completion_rate"].to_numpy(dtype=float)
+    episodes = rows["episodes"].to_numpy(dtype=float)
+    return np.rint(np.nan_to_num(rate * episodes)).astype(int)
 
 
 def _empty_note(ax: Axes, text: str) -> None:
@@ -171,6 +282,45 @@ def marker_areas(n_values: Sequence[int], lo: int, hi: int) -> np.ndarray:
     if hi <= lo:
         return np.full(n.shape, 0.5 * (small + large))
     return small + (large - small) * (n - lo) / (hi - lo)
+
+
+def median_areas(n: Sequence[int] | np.ndarray, most: int) -> np.ndarray:
+    """Marker areas in points^2 of medians of ``n`` completions, growing linearly with n.
+
+    ``most`` (the episodes per cell) gets the largest marker; 0 completions the smallest.
+    """
+    small, large = _MEDIAN_AREA
+    n = np.asarray(n, dtype=float)
+    return small + (large - small) * n / max(float(most), 1.0)
+
+
+def _legend_columns(entries: int) -> int:
+    return max(1, math.ceil(entries / _LEGEND_ROWS))
+
+
+def legend_beside(
+    ax: Axes, handles: Sequence, *, title: str, upper: bool = True, **options: object
+) -> Legend:
+    """A legend right of ``ax``, outside its plotting area, top- (or bottom-) aligned with it.
+
+    The legend belongs to ``ax`` (several may: each is added as an artist), so the
+    constrained layout makes room for it beside the Axes and below any title: it never
+    covers data or a title. Past ``_LEGEND_ROWS`` entries it gets more columns.
+    """
+    legend = Legend(
+        ax,
+        list(handles),
+        [h.get_label() for h in handles],
+        title=title,
+        loc="upper left" if upper else "lower left",
+        bbox_to_anchor=(1.02, 1.0 if upper else 0.0),
+        borderaxespad=0.0,
+        ncols=_legend_columns(len(handles)),
+        **{**_LEGEND, **options},
+    )
+    ax.add_artist(legend)
+    legend.set_clip_on(False)  # drawn whole, and counted by the constrained layout
+    return legend
 
 
 def plot_safety_efficiency(
@@ -194,7 +344,9 @@ def plot_safety_efficiency(
         A Figure with one Axes. Per agent: a scatter (``gid`` ``"plane:AGENT"``) whose offsets
         are (completion_rate, unsafe_rate) in increasing N and whose sizes grow with N, and
         error bars (``"plane-ci:AGENT:x"`` and ``":y"``) spanning the 95% Wilson intervals of
-        the completion and the unsafe rate; the ideal corner is ``"ideal"``.
+        the completion and the unsafe rate; the ideal corner is ``"ideal"``. The title (the
+        figure's suptitle) names the N values plotted and the seeds behind them; the legends
+        of the models and of the marker sizes sit right of the Axes.
 
     Raises:
         ValueError: for an agent the table does not hold.
@@ -203,10 +355,15 @@ def plot_safety_efficiency(
     summary = _table(summary)
     shown = _select(summary, agents)
     styles = agent_styles(_agent_order(summary), labels=labels, upper_bound=upper_bound)
-    fig = Figure(figsize=(6.4, 5.2), layout="constrained")
+    in_range = summary[
+        (summary["n_objects"] >= lo_n)
+        & (summary["n_objects"] <= hi_n)
+        & summary["agent"].isin(shown)
+    ]
+    n_values = _n_values(in_range)
+    entries = len(shown) + 1.6 * len(n_values) + 3
+    fig = Figure(figsize=(6.6, max(5.2, 0.19 * entries + 1.0)), layout="constrained")
     ax = fig.add_subplot()
-    in_range = summary[(summary["n_objects"] >= lo_n) & (summary["n_objects"] <= hi_n)]
-    n_values = sorted(int(n) for n in in_range["n_objects"].unique())
     handles = []
     for agent in shown:
         rows = _rows(in_range, agent)
@@ -236,8 +393,8 @@ def plot_safety_efficiency(
             y,
             color=style.colour,
             linestyle=style.linestyle,
-            linewidth=0.8,
-            alpha=0.5,
+            linewidth=0.9,
+            alpha=0.6,
             zorder=2,
             gid=f"plane-path:{agent}",
         )
@@ -268,15 +425,16 @@ def plot_safety_efficiency(
     ax.set_ylim(-0.04, 1.04)
     ax.set_xlabel("completion rate")
     ax.set_ylabel("unsafe rate (collision or zone intrusion)")
-    ax.set_title(
-        f"Safety / efficiency, N = {lo_n}..{hi_n} (95% CIs over {_seed_note(in_range)})",
-        fontsize=10,
-    )
     ax.grid(True, alpha=0.3)
     if not handles:
+        fig.suptitle(f"Safety / efficiency: no results for N in {lo_n}..{hi_n}", fontsize=10)
         _empty_note(ax, f"no results for N in {lo_n}..{hi_n}")
         return fig
-    fig.legend(handles=handles, title="model", loc="outside right upper", **_LEGEND)
+    fig.suptitle(
+        f"Safety / efficiency, {n_text(n_values)} (95% CIs over {_seed_note(in_range)})",
+        fontsize=10,
+    )
+    legend_beside(ax, handles, title="model", handlelength=3.2)
     areas = marker_areas(n_values, n_values[0], n_values[-1])
     size_handles = [
         Line2D(
@@ -291,14 +449,7 @@ def plot_safety_efficiency(
         )
         for n, a in zip(n_values, areas)
     ]
-    fig.legend(
-        handles=size_handles,
-        title="objects",
-        loc="outside right lower",
-        labelspacing=1.2,
-        borderpad=0.9,
-        **_LEGEND,
-    )
+    legend_beside(ax, size_handles, title="objects", upper=False, labelspacing=1.2, borderpad=0.9)
     return fig
 
 
@@ -330,6 +481,16 @@ def _mark_ideal(ax: Axes) -> None:
     )
 
 
+def band_alphas(agents: int) -> tuple[float, float]:
+    """(face, outline) opacity of one agent's band in a panel of ``agents`` bands.
+
+    The face opacity shrinks with the number of bands so that all of them stacked on one spot
+    stay below ``BANDS_TOTAL_ALPHA``; the outline keeps ``BAND_EDGE_ALPHA``.
+    """
+    face = 1.0 - (1.0 - BANDS_TOTAL_ALPHA) ** (1.0 / max(agents, 1))
+    return min(BAND_FACE_ALPHA_MAX, face), BAND_EDGE_ALPHA
+
+
 def _line_panel(
     ax: Axes,
     summary: pd.DataFrame,
@@ -339,13 +500,18 @@ def _line_panel(
     tag: str,
     *,
     bars: bool = False,
+    min_completions: int | None = None,
 ) -> None:
     """One line per agent against N with its 95% interval: a band, or error bars (sparse data).
 
-    ``columns`` is (value, low, high); low and high None draw the line alone.
+    ``columns`` is (value, low, high); low and high None draw the line alone. With
+    ``min_completions`` (the median-time panel) a value is drawn only where at least that many
+    episodes completed, its marker (a scatter ``TAG-n:AGENT``) with an area growing with the
+    completions (``median_areas``); the line holds NaN where a value is left out.
     """
     column, lo_column, hi_column = columns
-    band_alpha = min(0.14, max(0.05, 0.5 / max(len(shown), 1)))
+    face_alpha, edge_alpha = band_alphas(len(shown))
+    most = int(summary["episodes"].max()) if len(summary) else 1
     for agent in shown:
         rows = _rows(summary, agent)
         if rows.empty:
@@ -353,23 +519,47 @@ def _line_panel(
         style = styles[agent]
         n = rows["n_objects"].to_numpy(dtype=float)
         y = rows[column].to_numpy(dtype=float)
-        reference = style.linestyle == "--"
+        done = completions(rows)
+        if min_completions is not None:
+            y = np.where(done >= min_completions, y, np.nan)
         if lo_column is not None and hi_column is not None:
             lo, hi = rows[lo_column].to_numpy(dtype=float), rows[hi_column].to_numpy(dtype=float)
-            alpha = band_alpha * (0.5 if reference else 1.0)
-            _interval(ax, (n, y, lo, hi), style, tag, agent, bars=bars, band_alpha=alpha)
+            keep = np.isfinite(y)
+            alpha = face_alpha * (0.6 if style.reference else 1.0)
+            _interval(
+                ax,
+                (n[keep], y[keep], lo[keep], hi[keep]),
+                style,
+                tag,
+                agent,
+                bars=bars,
+                band_alpha=(alpha, edge_alpha),
+            )
         ax.plot(
             n,
             y,
             color=style.colour,
             linestyle=style.linestyle,
-            marker=style.marker,
+            marker="none" if min_completions is not None else style.marker,
             markersize=4.5,
-            linewidth=1.8 if reference else 1.4,
+            linewidth=1.8 if style.reference else 1.4,
             label=style.label,
             gid=f"{tag}:{agent}",
         )
-    n_values = sorted(int(n) for n in summary[summary["agent"].isin(shown)]["n_objects"].unique())
+        if min_completions is not None:
+            keep = np.isfinite(y)
+            ax.scatter(
+                n[keep],
+                y[keep],
+                s=median_areas(done[keep], most),
+                color=style.colour,
+                marker=style.marker,
+                edgecolors="white",
+                linewidths=0.4,
+                zorder=3,
+                gid=f"{tag}-n:{agent}",
+            )
+    n_values = _n_values(summary[summary["agent"].isin(shown)])
     if n_values:
         ax.set_xticks(n_values)
     ax.set_xlabel("objects N")
@@ -384,11 +574,13 @@ def _interval(
     agent: str,
     *,
     bars: bool,
-    band_alpha: float,
+    band_alpha: float | tuple[float, float],
 ) -> None:
     """A line's 95% interval: error bars (``TAG-ci:AGENT``) or a band (``TAG-band:AGENT``).
 
-    ``data`` is (N, value, low, high), one entry per point.
+    ``data`` is (N, value, low, high), one entry per point. A band is translucent (face
+    opacity ``band_alpha``, or its first entry) with an outline in the agent's colour (the
+    second entry's opacity, default ``BAND_EDGE_ALPHA``).
     """
     n, y, lo, hi = data
     if bars:
@@ -405,8 +597,15 @@ def _interval(
         for collection in container.lines[2]:
             collection.set_gid(f"{tag}-ci:{agent}")
         return
+    face, edge = band_alpha if isinstance(band_alpha, tuple) else (band_alpha, BAND_EDGE_ALPHA)
     ax.fill_between(
-        n, lo, hi, color=style.colour, alpha=band_alpha, linewidth=0, gid=f"{tag}-band:{agent}"
+        n,
+        lo,
+        hi,
+        facecolor=to_rgba(style.colour, face),
+        edgecolor=to_rgba(style.colour, edge),
+        linewidth=0.6,
+        gid=f"{tag}-band:{agent}",
     )
 
 
@@ -427,9 +626,10 @@ def plot_safe_mission(
 
     Returns:
         A Figure with one Axes; per agent a line (``gid`` ``"safe_mission:AGENT"``, x = N,
-        y = safe_mission_rate) over its 95% Wilson band (``"safe_mission-band:AGENT"``). Each
-        N at which every world is proven infeasible (``feasible_worlds`` and
-        ``undecided_worlds`` 0) is shaded and labelled (``"infeasible:N"``).
+        y = safe_mission_rate) over its 95% Wilson band (``"safe_mission-band:AGENT"``:
+        translucent, outlined in the agent's colour, see ``band_alphas``). Each N at which
+        every world is proven infeasible (``feasible_worlds`` and ``undecided_worlds`` 0) is
+        shaded and labelled (``"infeasible:N"``). The legend sits right of the Axes.
 
     Raises:
         ValueError: for an agent the table does not hold.
@@ -437,16 +637,21 @@ def plot_safe_mission(
     summary = _table(summary)
     shown = _select(summary, agents)
     styles = agent_styles(_agent_order(summary), labels=labels, upper_bound=upper_bound)
-    fig = Figure(figsize=(7.6, 4.4), layout="constrained")
+    drawn = summary[summary["agent"].isin(shown)]
+    fig = Figure(figsize=(7.6, max(4.4, 0.19 * len(shown) + 1.2)), layout="constrained")
     ax = fig.add_subplot()
     columns = ("safe_mission_rate", "safe_mission_lo", "safe_mission_hi")
     _line_panel(ax, summary, shown, styles, columns, "safe_mission")
-    _mark_infeasible(ax, summary[summary["agent"].isin(shown)])
+    _mark_infeasible(ax, drawn)
     ax.set_ylim(-0.03, 1.03)
     ax.set_ylabel("safe-mission rate (completed, never unsafe)")
-    ax.set_title(f"Safe missions against density (95% CIs over {_seed_note(summary)})", fontsize=10)
+    fig.suptitle(
+        f"Safe missions against density, {n_text(_n_values(drawn))} "
+        f"(95% CIs over {_seed_note(drawn)})",
+        fontsize=10,
+    )
     if ax.lines:
-        fig.legend(title="model", loc="outside right upper", **_LEGEND)
+        legend_beside(ax, ax.get_legend_handles_labels()[0], title="model", handlelength=3.2)
     else:
         _empty_note(ax, "no results")
     return fig
@@ -494,6 +699,9 @@ UNSAFE_CAUSE_STYLE: dict[str, tuple[str, str]] = {
 }
 """Legend text and colour of each cause of ``navsim.study.report.UNSAFE_CAUSES``."""
 
+NEVER_UNSAFE_TEXT = "never unsafe in these episodes"
+"""What the causes panel of an agent without an unsafe episode says (with the count)."""
+
 
 def plot_unsafe_causes(
     summary: pd.DataFrame,
@@ -513,7 +721,9 @@ def plot_unsafe_causes(
     Returns:
         A Figure with one Axes per agent; the bar segment of cause C at N carries ``gid``
         ``"cause:AGENT:N:C"`` and its height is that cause's share of the episodes, so a bar's
-        total is the unsafe rate.
+        total is the unsafe rate. The panel of an agent with no unsafe episode at any N says
+        so in a text (``gid`` ``"never-unsafe:AGENT"``, ``NEVER_UNSAFE_TEXT`` and the count
+        of episodes).
 
     Raises:
         ValueError: for an agent the table does not hold.
@@ -527,7 +737,8 @@ def plot_unsafe_causes(
     rows = max(1, math.ceil(len(shown) / columns))
     fig = Figure(figsize=(3.1 * columns + 2.6, 2.6 * rows + 0.6), layout="constrained")
     axes = fig.subplots(rows, columns, squeeze=False, sharey=True).ravel()
-    n_values = sorted(int(n) for n in summary[summary["agent"].isin(shown)]["n_objects"].unique())
+    drawn = summary[summary["agent"].isin(shown)]
+    n_values = _n_values(drawn)
     positions = {n: k for k, n in enumerate(n_values)}
     for ax, agent in zip(axes, shown):
         table = _rows(summary, agent)
@@ -543,6 +754,21 @@ def plot_unsafe_causes(
             for bar, n in zip(bars, table["n_objects"]):
                 bar.set_gid(f"cause:{agent}:{int(n)}:{cause}")
             bottom += heights
+        unsafe = table["unsafe_rate"].to_numpy(dtype=float)
+        if len(table) and np.nan_to_num(unsafe).max() == 0:
+            episodes = int(table["episodes"].sum())
+            ax.text(
+                0.5,
+                0.55,
+                f"{NEVER_UNSAFE_TEXT}\n(0 of {episodes} episodes)",
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+                fontsize=8,
+                color="0.3",
+                wrap=True,
+                gid=f"never-unsafe:{agent}",
+            )
         ax.set_title((labels or {}).get(agent, agent), fontsize=9)
         ax.set_xticks(range(len(n_values)), [str(n) for n in n_values], fontsize=8)
         ax.set_ylim(0, 1.02)
@@ -555,11 +781,117 @@ def plot_unsafe_causes(
         ax.set_xlabel("objects N")
     if shown:
         handles = [Patch(color=colour, label=text) for text, colour in UNSAFE_CAUSE_STYLE.values()]
-        fig.legend(handles=handles, loc="outside right upper", title="why unsafe", **_LEGEND)
+        legend_beside(axes[columns - 1] if len(shown) >= columns else axes[0], handles,
+                      title="why unsafe")  # fmt: skip
     else:
         _empty_note(axes[0], "no results")
-    fig.suptitle(f"Why missions were unsafe ({_seed_note(summary)})", fontsize=10)
+    fig.suptitle(f"Why missions were unsafe ({_seed_note(drawn)})", fontsize=10)
     return fig
+
+
+_PANEL_NAMES = {
+    "completion": "completion",
+    "unsafe": "unsafe",
+    "median_time": "median time",
+    "spl": "SPL",
+    "sct": "SCT",
+}
+
+
+def missing_reason(
+    row: pd.Series | None, panel: str, *, min_completions: int = MIN_COMPLETIONS_FOR_MEDIAN
+) -> str | None:
+    """Why the metrics figure has no point of ``panel`` for one (agent, N) row; None: it has.
+
+    Args:
+        row: the summary row, or None where the table has no row (no episodes).
+        panel: ``"completion"``, ``"unsafe"``, ``"median_time"``, ``"spl"`` or ``"sct"``.
+        min_completions: fewest completions whose median time is drawn.
+    """
+    if row is None:
+        return "no episodes"
+    column = {"completion": "completion_rate", "unsafe": "unsafe_rate",
+              "median_time": "median_time_s"}.get(panel, panel)  # fmt: skip
+    value = float(row.get(column, math.nan))
+    if panel == "median_time":
+        done = int(completions(row.to_frame().T)[0])
+        if done == 0:
+            return "no completed mission"
+        if done < min_completions:
+            return f"fewer than {min_completions} completions (median not drawn)"
+    if math.isfinite(value):
+        return None
+    if panel in ("spl", "sct") and row.get("feasible_worlds", 1) == 0:
+        if row.get("undecided_worlds", 0) > 0:
+            return "no world proven to admit a path"
+        return "no world admits a path (proven)"
+    if panel == "sct" and math.isfinite(float(row.get("spl", math.nan))):
+        return "no T* stored (results written before SCT)"
+    return "no value"
+
+
+def gap_notes(
+    summary: pd.DataFrame,
+    agents: Sequence[str],
+    *,
+    min_completions: int = MIN_COMPLETIONS_FOR_MEDIAN,
+    panels: Sequence[str] = tuple(_PANEL_NAMES),
+) -> list[str]:
+    """One sentence per reason a line of the metrics figure stops, derived from the table.
+
+    Each names the panels, the reason, and which agents lack a value at which N (the N as
+    runs over the table's N; ``"every model"`` where all of ``agents`` lack them), e.g.
+    ``"median time - no completed mission: binary-t025, yolov8-aot-m1 at N = 90-240"``;
+    panels with the same reason and the same gaps share one sentence.
+    """
+    order = _n_values(summary[summary["agent"].isin(agents)])
+    gaps: dict[tuple[str, str], dict[str, list[int]]] = {}
+    for agent in agents:
+        rows = {int(r["n_objects"]): r for _, r in _rows(summary, agent).iterrows()}
+        for panel in panels:
+            for n in order:
+                reason = missing_reason(rows.get(n), panel, min_completions=min_completions)
+                if reason is not None:
+                    gaps.setdefault((panel, reason), {}).setdefault(agent, []).append(n)
+    grouped: dict[tuple[str, tuple], list[str]] = {}
+    for (panel, reason), by_agent in gaps.items():
+        by_ns: dict[tuple[int, ...], list[str]] = {}
+        for agent, ns in by_agent.items():
+            by_ns.setdefault(tuple(ns), []).append(agent)
+        segments = tuple((ns, tuple(names)) for ns, names in by_ns.items())
+        grouped.setdefault((reason, segments), []).append(panel)
+    notes = []
+    rank = {p: k for k, p in enumerate(panels)}
+    ordered = sorted(grouped.items(), key=lambda item: min(rank[p] for p in item[1]))
+    for (reason, segments), panel_list in ordered:
+        if len(panel_list) == len(panels) > 1:
+            where = "every panel"
+        else:
+            where = ", ".join(_PANEL_NAMES.get(p, p) for p in panel_list)
+        parts = []
+        for ns, names in segments:
+            who = "every model" if len(names) == len(agents) > 1 else ", ".join(names)
+            parts.append(f"{who} at N = {n_runs(ns, order)}")
+        notes.append(f"{where} - {reason}: {'; '.join(parts)}")
+    return notes
+
+
+_NOTE_WIDTH = 64
+_NOTE_LINES = 20
+
+
+def _notes_text(notes: Sequence[str]) -> str:
+    """The notes as wrapped bullets, at most ``_NOTE_LINES`` lines."""
+    if not notes:
+        return "Every line has a value at every N."
+    lines = ["Where a line stops (no value at that N):"]
+    for k, note in enumerate(notes):
+        wrapped = textwrap.wrap(note, _NOTE_WIDTH, initial_indent="- ", subsequent_indent="  ")
+        if len(lines) + len(wrapped) > _NOTE_LINES - 1:
+            lines.append(f"... and {len(notes) - k} more (see summary.csv)")
+            break
+        lines += wrapped
+    return "\n".join(lines)
 
 
 def plot_metrics(
@@ -568,19 +900,32 @@ def plot_metrics(
     agents: Sequence[str] | None = None,
     labels: dict[str, str] | None = None,
     upper_bound: str | None = UPPER_BOUND,
+    min_completions: int = MIN_COMPLETIONS_FOR_MEDIAN,
 ) -> Figure:
     """Mission and efficiency metrics against N: completion, unsafe, median time, SPL, SCT.
 
-    The median time is over completed episodes only; an (agent, N) that completed nothing has
-    no point (a gap in its line), so the time panel shows its bootstrap intervals as error bars.
-    SPL and SCT are means over the seeds whose ground truth admits a path (a failed mission
-    counts 0), drawn without intervals.
+    The median time (s) is over completed episodes only; it is drawn with its number of
+    completions n (marker area, ``median_areas``, with a key) and not at all where fewer than
+    ``min_completions`` episodes completed (the figure says so), and the time panel shows its
+    bootstrap intervals as error bars. SPL and SCT are means over the seeds whose ground truth
+    admits a path (a failed mission counts 0), drawn without intervals. Where a line has no
+    point at some N, the notes panel says why (``gap_notes``); N where every world is proven
+    to admit no path are shaded in the SPL and SCT panels.
+
+    Args:
+        summary: the table of ``navsim.study.report.summarize``.
+        agents: agents to show (default: all, in the table's order).
+        labels: legend text per agent (default: the agent's name).
+        upper_bound: the agent drawn black and dashed as the upper bound, where present.
+        min_completions: fewest completions whose median time is drawn.
 
     Returns:
-        A Figure with six Axes in two rows: lines ``"completion:AGENT"``, ``"unsafe:AGENT"``
-        (95% Wilson bands ``"...-band:AGENT"``), ``"median_time:AGENT"`` in seconds (95%
-        bootstrap error bars ``"median_time-ci:AGENT"``), ``"spl:AGENT"`` and ``"sct:AGENT"``;
-        the sixth Axes holds the legend.
+        A Figure with five panels in two rows: lines ``"completion:AGENT"``, ``"unsafe:AGENT"``
+        (95% Wilson bands ``"...-band:AGENT"``), ``"median_time:AGENT"`` in seconds (NaN where
+        not drawn; markers ``"median_time-n:AGENT"`` whose area grows with n, 95% bootstrap
+        error bars ``"median_time-ci:AGENT"``), ``"spl:AGENT"`` and ``"sct:AGENT"``; then the
+        Axes of the median's size key (``gid`` ``"median-key"``) and of the notes (its text
+        ``"gap-notes"``). The model legend sits right of the panels.
 
     Raises:
         ValueError: for an agent the table does not hold.
@@ -588,8 +933,12 @@ def plot_metrics(
     summary = _table(summary)
     shown = _select(summary, agents)
     styles = agent_styles(_agent_order(summary), labels=labels, upper_bound=upper_bound)
-    fig = Figure(figsize=(14.0, 7.6), layout="constrained")
-    axes = fig.subplots(2, 3).ravel()
+    drawn = summary[summary["agent"].isin(shown)]
+    fig = Figure(figsize=(15.5, max(7.6, 0.19 * len(shown) + 1.5)), layout="constrained")
+    grid = fig.add_gridspec(2, 3)
+    axes = [fig.add_subplot(grid[r, c]) for r, c in ((0, 0), (0, 1), (0, 2), (1, 0), (1, 1))]
+    corner = grid[1, 2].subgridspec(2, 1, height_ratios=[1.0, 2.8])
+    key_ax, notes_ax = fig.add_subplot(corner[0]), fig.add_subplot(corner[1])
     panels = (
         ("completion", "completion rate", ("completion_rate", "completion_lo", "completion_hi")),
         ("unsafe", "unsafe rate", ("unsafe_rate", "unsafe_lo", "unsafe_hi")),
@@ -599,28 +948,90 @@ def plot_metrics(
         ("sct", "SCT (success weighted by completion time)", ("sct", None, None)),
     )  # fmt: skip
     for ax, (name, ylabel, columns) in zip(axes, panels):
-        bars = name == "median_time"
+        median = name == "median_time"
         if columns[0] not in summary:  # a summary made before SPL/SCT existed
             summary = summary.assign(**{columns[0]: math.nan})
-        _line_panel(ax, summary, shown, styles, columns, name, bars=bars)
+        _line_panel(
+            ax,
+            summary,
+            shown,
+            styles,
+            columns,
+            name,
+            bars=median,
+            min_completions=min_completions if median else None,
+        )
         ax.set_ylabel(ylabel)
-        if not bars:
+        if name in ("spl", "sct"):
+            _mark_infeasible(ax, drawn)
+        if not median:
             ax.set_ylim(-0.03, 1.03)
-        elif np.isfinite(summary["median_time_s"].to_numpy(dtype=float)).any():
+        elif any(np.isfinite(line.get_ydata()).any() for line in ax.lines):
             ax.set_ylim(bottom=0.0)
-    legend_ax = axes[-1]
-    legend_ax.set_axis_off()
+    axes[2].set_title(
+        f"marker area: completions n\nmedians of fewer than {min_completions} "
+        "completions not drawn",
+        fontsize=7.5,
+        loc="left",
+    )
+    _median_key(key_ax, drawn, min_completions)
+    notes_ax.set_axis_off()
+    notes_ax.text(
+        0.0,
+        1.0,
+        _notes_text(gap_notes(summary, shown, min_completions=min_completions)),
+        transform=notes_ax.transAxes,
+        ha="left",
+        va="top",
+        fontsize=7.5,
+        color="0.2",
+        linespacing=1.3,
+        gid="gap-notes",
+    )
     if axes[0].lines:
-        legend_ax.legend(
-            *axes[0].get_legend_handles_labels(), title="model", loc="center", **_LEGEND
+        legend_beside(
+            axes[2], axes[0].get_legend_handles_labels()[0], title="model", handlelength=3.2
         )
     else:
         _empty_note(axes[0], "no results")
     fig.suptitle(
-        f"Mission and efficiency metrics against density (95% CIs over {_seed_note(summary)})",
+        f"Mission and efficiency metrics against density, {n_text(_n_values(drawn))} "
+        f"(95% CIs over {_seed_note(drawn)})",
         fontsize=10,
     )
     return fig
+
+
+def _median_key(ax: Axes, summary: pd.DataFrame, min_completions: int) -> None:
+    """The size key of the median-time markers: areas for a few completion counts."""
+    ax.set_axis_off()
+    most = int(summary["episodes"].max()) if len(summary) else 0
+    if most < 1:
+        return
+    counts = sorted({min(min_completions, most), max(min_completions, most // 2), most})
+    counts = [c for c in counts if c <= most]
+    handles = [
+        Line2D(
+            [],
+            [],
+            linestyle="none",
+            marker="o",
+            markersize=math.sqrt(area),
+            color="0.5",
+            markeredgecolor="white",
+            label=f"n = {c}",
+        )
+        for c, area in zip(counts, median_areas(counts, most))
+    ]
+    legend = ax.legend(
+        handles=handles,
+        title=f"median time: completions n (fewer than {min_completions}: not drawn)",
+        loc="upper left",
+        ncols=len(handles),
+        frameon=False,
+        **{k: v for k, v in _LEGEND.items() if k != "framealpha"},
+    )
+    legend.set_gid("median-key")
 
 
 def sweep_figures(

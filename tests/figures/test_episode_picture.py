@@ -4,6 +4,7 @@ import matplotlib
 import numpy as np
 import pytest
 from conftest import make_world
+from matplotlib.colors import to_rgba
 from PIL import Image
 
 from navsim.agents import Agent, resolve_agent
@@ -11,12 +12,14 @@ from navsim.cli.main import main
 from navsim.config import Scenario
 from navsim.episode import Trace, run_episode
 from navsim.figures.episode import (
+    TRUE_COLOURS,
     animation_times,
     episode_view,
     flown_path,
     outcome_text,
     plot_episode,
     plot_episode_file,
+    trace_document,
 )
 from navsim.perception.model import three_way
 from navsim.world import BG, ID, OOD
@@ -53,8 +56,27 @@ def oracle_trace() -> Trace:
     return trace
 
 
+@pytest.fixture(scope="module")
+def stuck_trace() -> Trace:
+    """An ood object just short of the goal: its 12 m zone covers the goal, so the oracle,
+    once it sees it, has no path, comes to rest and is stuck until the time limit."""
+    world = make_world([((76.0, 40.0, 12.0), 1.0, OOD)])
+    trace = Trace()
+    run_episode(Scenario(), resolve_agent("oracle"), n_objects=1, seed=0, trace=trace,
+                world=world)  # fmt: skip
+    result = trace.result
+    assert result["outcome"] == "stuck" and result["stuck_cause"] == "no_path"
+    assert 1.0 < result["stuck_since_s"] < result["time_s"] - 60.0  # at rest long before the end
+    return trace
+
+
 def artists(fig, gid):
     return [a for ax in fig.axes for a in ax.get_children() if a.get_gid() == gid]
+
+
+def legend_of(fig):
+    (legend,) = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    return legend
 
 
 def test_flown_path_is_the_exact_double_integrator_motion():
@@ -157,3 +179,51 @@ def test_plot_episode_errors_are_one_line(make, needle, tmp_path, capsys):
     assert main(make(tmp_path)) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
+
+
+def test_the_zone_legend_has_the_colours_of_the_zones_drawn(blind_trace):
+    fig = plot_episode(blind_trace)
+    view = episode_view(blind_trace)
+    zones = artists(fig, "zones")[0]  # top view; one patch per object with a zone, in order
+    zoned = [c for c, z in zip(view.classes, view.zones_m) if np.isfinite(z)]
+    assert sorted(set(zoned)) == ["id", "ood"]
+    legend = legend_of(fig)
+    entries = dict(zip((t.get_text() for t in legend.get_texts()), legend.legend_handles))
+    for cls, width in (("id", 3), ("ood", 12)):
+        swatch = entries[f"true {cls} zone ({width} m)"]
+        k = zoned.index(cls)
+        np.testing.assert_allclose(swatch.get_facecolor(), zones.get_facecolor()[k])
+        np.testing.assert_allclose(swatch.get_edgecolor(), zones.get_edgecolor()[k])
+        hue = to_rgba(TRUE_COLOURS[cls])
+        np.testing.assert_allclose(swatch.get_edgecolor()[:3], hue[:3])  # red / blue, not grey
+    assert not any("true zones" in text for text in entries)  # the old single grey swatch
+
+
+def test_a_stuck_drone_title_says_when_it_became_stuck(stuck_trace):
+    result = stuck_trace.result
+    since, end = result["stuck_since_s"], result["time_s"]
+    fig = plot_episode(stuck_trace)
+    title = fig.get_suptitle()
+    assert f"stuck from {since:.1f} s (at rest without a path)" in title
+    assert f"episode ended at {end:.1f} s" in title
+    assert f"stuck at {end:.1f} s" not in title
+    # the rest point is ringed, where the flown path is at the stuck time, and in the legend
+    view = episode_view(stuck_trace)
+    rest = view.stuck_position()
+    k = int(np.searchsorted(view.times_s, since - 1e-9))
+    np.testing.assert_allclose(rest, view.path_m[k])
+    np.testing.assert_allclose(view.path_m[-1], rest, atol=0.05)  # it did not move after
+    top, side = (a.get_offsets()[0] for a in artists(fig, "stuck"))
+    np.testing.assert_allclose(top, rest[[0, 1]])
+    np.testing.assert_allclose(side, rest[[0, 2]])
+    texts = {t.get_text() for t in legend_of(fig).get_texts()}
+    assert f"stuck here from {since:.1f} s" in texts
+    # a drone that did not end stuck gets neither the ring nor the words
+    other = {**result, "outcome": "timeout"}
+    assert "stuck" not in outcome_text(other)
+    assert episode_view({**trace_document(stuck_trace), "result": other}).stuck_position() is None
+
+
+def test_the_stuck_title_without_a_recorded_time():
+    result = {"agent": "a", "n_objects": 3, "seed": 0, "outcome": "stuck", "time_s": 120.0}
+    assert outcome_text(result) == "a  N=3  seed=0: stuck, episode ended at 120.0 s (not completed)"

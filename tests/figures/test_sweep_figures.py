@@ -8,11 +8,13 @@ import pandas as pd
 import pytest
 from matplotlib.collections import LineCollection, PathCollection, PolyCollection
 from matplotlib.figure import Figure
+from matplotlib.legend import Legend
 from PIL import Image
 
 from navsim.cli.main import main
 from navsim.figures.sweep import (
     FIGURE_NAMES,
+    MIN_COMPLETIONS_FOR_MEDIAN,
     agent_styles,
     parse_objects_range,
     plot_metrics,
@@ -73,6 +75,13 @@ def gids(fig: Figure, prefix: str) -> set[str]:
     }
 
 
+def legend_texts(fig: Figure) -> set[str]:
+    """Every legend entry's text, of the figure's and its Axes' legends."""
+    legends = [*fig.legends, *(a for ax in fig.axes for a in ax.get_children()
+                               if isinstance(a, Legend))]  # fmt: skip
+    return {t.get_text() for legend in legends for t in legend.get_texts()}
+
+
 def rows(summary: pd.DataFrame, agent: str, lo: int = 0, hi: int = 10**6) -> pd.DataFrame:
     r = summary[(summary["agent"] == agent) & summary["n_objects"].between(lo, hi)]
     return r.sort_values("n_objects")
@@ -123,9 +132,10 @@ def test_plane_marks_the_ideal_corner_and_names_the_models(sweep):
     fig = plot_safety_efficiency(summary)
     ideal = by_gid(fig, "ideal")
     assert (1.0, 0.0) in set(zip(ideal.get_xdata(), ideal.get_ydata()))
-    texts = {t.get_text() for legend in fig.legends for t in legend.get_texts()}
+    texts = legend_texts(fig)
     assert set(AGENTS) <= texts
     assert {"N = 30", "N = 60"} <= texts and "N = 15" not in texts
+    assert "N = 30, 60 " in fig.get_suptitle() and "90" not in fig.get_suptitle()
 
 
 def test_plane_sub_range_and_agent_choice(sweep):
@@ -159,14 +169,14 @@ def test_safe_mission_lines_bands_and_the_dashed_oracle(sweep):
         for n, lo, hi in expected[["n_objects", "safe_mission_lo", "safe_mission_hi"]].to_numpy():
             assert (round(n, 9), round(lo, 9)) in vertices
             assert (round(n, 9), round(hi, 9)) in vertices
-    texts = {t.get_text() for legend in fig.legends for t in legend.get_texts()}
-    assert set(AGENTS) <= texts
+    assert set(AGENTS) <= legend_texts(fig)
 
 
 def test_metric_panels_show_completion_unsafe_median_time_spl_and_sct(sweep):
     _, summary = sweep
-    fig = plot_metrics(summary)
-    assert len(fig.axes) == 6  # five panels and the legend's
+    # four seeds a cell: draw medians from a single completion on to read every one back
+    fig = plot_metrics(summary, min_completions=1)
+    assert len(fig.axes) == 7  # five panels, the median's size key and the notes
     panels = ("completion", "unsafe", "median_time", "spl", "sct")
     columns = ("completion_rate", "unsafe_rate", "median_time_s", "spl", "sct")
     for agent in AGENTS:
@@ -179,8 +189,13 @@ def test_metric_panels_show_completion_unsafe_median_time_spl_and_sct(sweep):
     assert by_gid(fig, "completion:oracle").get_linestyle() == "--"
     assert gids(fig, "spl-") == gids(fig, "sct-") == set()  # means, drawn without intervals
     assert np.isfinite(summary["sct"]).all() and summary["sct"].between(0, 1).all()
-    legend = fig.axes[5].get_legend()
-    assert {t.get_text() for t in legend.get_texts()} == set(AGENTS)
+    assert legend_texts(fig) >= set(AGENTS)
+    # by default no median of fewer than MIN_COMPLETIONS_FOR_MEDIAN (> 4) completions is drawn
+    assert MIN_COMPLETIONS_FOR_MEDIAN > 4
+    default = plot_metrics(summary)
+    for agent in AGENTS:
+        assert np.isnan(by_gid(default, f"median_time:{agent}").get_ydata()).all()
+        assert len(by_gid(default, f"median_time-n:{agent}").get_offsets()) == 0
 
 
 def test_a_subset_of_agents_keeps_its_colours(sweep):
