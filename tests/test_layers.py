@@ -27,6 +27,7 @@ LAYERS = {
     "navsim.planner": 1,
     "navsim.scenarios": 1,
     "navsim.episode": 2,
+    "navsim.kernels": 2,
     "navsim.stages": 2,
     "navsim.gym": 3,
     "navsim.study": 3,

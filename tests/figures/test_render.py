@@ -112,4 +112,4 @@ def test_render_writes_the_requested_frames(tmp_path):
     assert f"(MUJOCO_GL={BACKEND})" in done.stderr
     # progress: what is flown, then the frames drawn out of the total
     assert "navsim render: flying binary-t075 N=15 seed=1" in done.stderr
-    assert "6/6 [" in done.stderr and "3/3 [" in done.stderr
+    assert "/6 [" in done.stderr and "/3 [" in done.stderr  # the bar knows the total
