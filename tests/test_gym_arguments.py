@@ -2,6 +2,7 @@
 work, never an internal error; the environment still passes Gymnasium's checker."""
 
 import math
+import warnings
 
 import gymnasium
 import numpy as np
@@ -59,6 +60,11 @@ ENV_CASES = {
     "observation-unknown": ({"observation": "pixels"}, ValueError, "observation"),
     "reward-dict": ({"reward": {"progress": 1.0}}, TypeError, "reward"),
     "reward-number": ({"reward": 1.0}, TypeError, "reward"),
+    "action-units-int": ({"action_units": 1}, TypeError, "action_units"),
+    "action-units-none": ({"action_units": None}, TypeError, "action_units"),
+    "action-units-list": ({"action_units": ["mps2"]}, TypeError, "action_units"),
+    "action-units-unknown": ({"action_units": "newtons"}, ValueError, "action_units"),
+    "action-units-case": ({"action_units": "MPS2"}, ValueError, "action_units"),
 }
 
 
@@ -98,9 +104,9 @@ def test_valid_arguments_of_other_integer_types_are_taken_as_ints():
     assert info["seed"] == 5
 
 
-@pytest.fixture(scope="module")
-def env() -> NavigateEnv:
-    return NavigateEnv(scenario=Scenario(), n_objects=3)
+@pytest.fixture(scope="module", params=["normalized", "mps2"])
+def env(request) -> NavigateEnv:
+    return NavigateEnv(scenario=Scenario(), n_objects=3, action_units=request.param)
 
 
 @pytest.mark.parametrize(
@@ -143,9 +149,10 @@ def test_a_bad_action_is_refused_and_leaves_the_episode_as_it_was(env, action, e
 
 
 @pytest.mark.parametrize("observation", ["objects", "occupancy"])
-def test_the_environment_still_passes_gymnasiums_checker(observation):
+def test_the_environment_still_passes_gymnasiums_checker_without_a_warning(observation):
     env = gymnasium.make(navsim.ENV_ID, n_objects=15, observation=observation)
-    with pytest.warns(UserWarning):  # about unbounded boxes and an unnormalized action only
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
         check_env(env.unwrapped)
 
 
@@ -227,7 +234,9 @@ ARGUMENT_VALUES = st.one_of(
 
 @settings(max_examples=40, deadline=None, derandomize=True)
 @given(
-    name=st.sampled_from(["scenario", "agent", "n_objects", "observation", "reward"]),
+    name=st.sampled_from(
+        ["scenario", "agent", "n_objects", "observation", "reward", "action_units"]
+    ),
     value=ARGUMENT_VALUES,
 )
 def test_any_constructor_argument_builds_or_is_refused_naming_it(name, value):
