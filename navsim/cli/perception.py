@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shlex
 import sys
 from pathlib import Path
 
@@ -114,28 +115,7 @@ def add_parser(subparsers) -> None:
     build.add_argument(
         "--objectness-column", default="objectness", help="rule (c): (default: objectness)"
     )
-    build.add_argument(
-        "--bootstrap",
-        type=_resamples,
-        default=DEFAULT_BOOTSTRAP,
-        metavar="B",
-        help=f"resamples for the 95%% intervals, 0 for none, at most {MAX_BOOTSTRAP:,} "
-        f"(default: {DEFAULT_BOOTSTRAP})",
-    )
-    build.add_argument(
-        "--seed", type=non_negative_int, default=0, help="bootstrap seed (default: 0)"
-    )
-    build.add_argument(
-        "--sample",
-        choices=("fixed", "dirichlet"),
-        default="fixed",
-        help="per-episode matrix: the estimate, or a draw from the counts' Dirichlet posterior",
-    )
-    build.add_argument(
-        "--prior",
-        type=positive_float,
-        help=f"Dirichlet concentration per count (default: {DEFAULT_DIRICHLET_PRIOR:g})",
-    )
+    _add_estimate_options(build)
     build.add_argument(
         "--range-column",
         metavar="COLUMN",
@@ -150,6 +130,7 @@ def add_parser(subparsers) -> None:
     )
     build.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     build.set_defaults(handler=_from_detections)
+    _add_from_coco(actions)
 
     collapsing = actions.add_parser(
         "collapse",
@@ -177,6 +158,140 @@ def add_parser(subparsers) -> None:
     collapsing.set_defaults(handler=_collapse)
 
 
+def _add_estimate_options(build: argparse.ArgumentParser, what: str = "") -> None:
+    """--bootstrap, --seed, --sample and --prior: how from-detections and from-coco estimate."""
+    build.add_argument(
+        "--bootstrap",
+        type=_resamples,
+        default=DEFAULT_BOOTSTRAP,
+        metavar="B",
+        help=f"resamples{what} for the 95%% intervals, 0 for none, at most {MAX_BOOTSTRAP:,} "
+        f"(default: {DEFAULT_BOOTSTRAP})",
+    )
+    build.add_argument(
+        "--seed", type=non_negative_int, default=0, help="bootstrap seed (default: 0)"
+    )
+    build.add_argument(
+        "--sample",
+        choices=("fixed", "dirichlet"),
+        default="fixed",
+        help="per-episode matrix: the estimate, or a draw from the counts' Dirichlet posterior",
+    )
+    build.add_argument(
+        "--prior",
+        type=positive_float,
+        help=f"Dirichlet concentration per count (default: {DEFAULT_DIRICHLET_PRIOR:g})",
+    )
+
+
+def _add_from_coco(actions) -> None:
+    from navsim.perception.coco import DEFAULT_IOU, DEFAULT_SCORE_FLOOR
+
+    build = actions.add_parser(
+        "from-coco",
+        help="build a model from a detector's COCO ground-truth and detections files",
+        description=(
+            "Match a COCO results file to its COCO ground truth with pycocotools' COCOeval, "
+            "class-agnostic (useCats = 0), greedy by score, at --iou, after dropping "
+            "detections below --score-floor; crowd regions and objects of --ignore categories "
+            "are ignore regions. A detection matched to an object of a --known category is "
+            "true class id, of an --unknown category ood; a detection matching nothing is bg; "
+            "an object nothing matched is missed (the detection probability). Labels: (a) each "
+            "detection's category (known -> id, --unknown-category -> ood, "
+            "--background-category -> bg; default), (b) score fields with --novelty-recall R, "
+            "or (c) an objectness field with --threshold T (a two-class model). Intervals "
+            "resample images. See docs/from-coco.md."
+        ),
+    )
+    build.add_argument("--gt", required=True, metavar="GT.json", help="COCO ground truth")
+    build.add_argument(
+        "--detections", required=True, metavar="DT.json", help="COCO results (detections)"
+    )
+    build.add_argument(
+        "--known", required=True, type=_names, metavar="CAT,...", help="known categories: id"
+    )
+    build.add_argument(
+        "--unknown",
+        required=True,
+        type=_names,
+        metavar="CAT,...",
+        help="unknown categories (held out of training): ood",
+    )
+    build.add_argument(
+        "--ignore",
+        type=_names,
+        default=(),
+        metavar="CAT,...",
+        help="categories in neither: their objects are ignore regions",
+    )
+    build.add_argument("--out", required=True, metavar="MODEL.toml", help="the model file")
+    build.add_argument("--name", help="model name (default: the stem of --out)")
+    build.add_argument("--description", help="one line describing the model")
+    build.add_argument(
+        "--iou",
+        type=_iou,
+        default=DEFAULT_IOU,
+        metavar="T",
+        help=f"IoU a match needs, in (0, 1] (default: {DEFAULT_IOU:g})",
+    )
+    build.add_argument(
+        "--score-floor",
+        type=_number_arg,
+        default=DEFAULT_SCORE_FLOOR,
+        metavar="S",
+        help="drop detections with score < S before matching "
+        f"(default: the paper's {DEFAULT_SCORE_FLOOR:g})",
+    )
+    build.add_argument(
+        "--unknown-category",
+        metavar="CAT|ID",
+        help="rule (a): the detector's own unknown output, predicts ood (a name or category_id)",
+    )
+    build.add_argument(
+        "--background-category",
+        metavar="CAT|ID",
+        help="rule (a): the detector's own background output, predicts bg",
+    )
+    rule = build.add_mutually_exclusive_group()
+    rule.add_argument(
+        "--novelty-recall", type=_recall, metavar="R", help="rule (b): ood recall to reach"
+    )
+    rule.add_argument(
+        "--threshold",
+        type=_objectness,
+        metavar="T",
+        help="rule (c): objectness threshold in [0, 1]",
+    )
+    build.add_argument(
+        "--score-fields",
+        nargs=3,
+        default=("score_id", "score_ood", "score_bg"),
+        metavar=("ID", "OOD", "BG"),
+        help="rule (b): detection fields (default: score_id score_ood score_bg)",
+    )
+    build.add_argument(
+        "--objectness-field",
+        default="score",
+        metavar="FIELD",
+        help="rule (c): detection field (default: score)",
+    )
+    _add_estimate_options(build, " of the images")
+    build.add_argument(
+        "--range-field",
+        metavar="FIELD",
+        help="distance in metres: of a matched or missed object in its annotation, of a bg "
+        "detection in its record; also write range-binned rows over --range-bins",
+    )
+    build.add_argument(
+        "--range-bins",
+        type=_edges,
+        metavar="E0,E1,...",
+        help="range-bin edges in metres from 0, e.g. 0,10,20,30 (with --range-field)",
+    )
+    build.add_argument("--force", action="store_true", help="overwrite an existing --out file")
+    build.set_defaults(handler=_from_coco)
+
+
 MAX_BOOTSTRAP = 100_000
 """Most --bootstrap resamples: 100 times the default, where the Monte Carlo error of a 95%
 interval's ends is far below its width. Each resample keeps 8 bytes per (true class, label) and
@@ -194,6 +309,29 @@ def _number(text: str) -> float:
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def _number_arg(text: str) -> float:
+    value = _number(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _iou(text: str) -> float:
+    value = _number(text)
+    if not 0 < value <= 1:  # also refuses nan
+        raise argparse.ArgumentTypeError(f"expected an IoU in (0, 1], got {text!r}")
+    return value
+
+
+def _names(text: str) -> tuple[str, ...]:
+    names = tuple(name.strip() for name in text.split(","))
+    if not all(names):
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated category names, e.g. car,truck, got {text!r}"
+        )
+    return names
 
 
 def _objectness(text: str) -> float:
@@ -417,19 +555,7 @@ def _from_detections(args: argparse.Namespace) -> int:
     name = args.name or out.stem
     prefix = "navsim perception from-detections"
     _checked_out(args.out, name, args.force, prefix)
-    if args.prior is not None and args.sample != "dirichlet":
-        raise UsageError(f"{prefix}: --prior: only meaningful with --sample dirichlet")
-    if (args.range_column is None) != (args.range_bins is None):
-        given, needed = (
-            ("--range-column", "--range-bins") if args.range_bins is None
-            else ("--range-bins", "--range-column")
-        )  # fmt: skip
-        raise UsageError(f"{prefix}: {given}: expected {needed} as well")
-    if args.range_column is not None and args.sample == "dirichlet":
-        raise UsageError(
-            f"{prefix}: --sample: range-binned rows are fixed, expected --sample fixed with "
-            "--range-column"
-        )
+    _check_estimate_options(args, prefix, "--range-column", args.range_column)
     if args.novelty_recall is not None:
         rule = NoveltyRecall(args.novelty_recall, tuple(args.score_columns))
     elif args.threshold is not None:
@@ -485,17 +611,7 @@ def _from_detections(args: argparse.Namespace) -> int:
         range_intervals=result.range_intervals,
         header=header,
     )
-    try:
-        write_model_file(out, text)
-    except ModelFileError as exc:
-        raise UsageError(str(exc)) from None
-    taken = {e.name: e.origin for e in library.catalogue() if e.origin != "user"}
-    if name in taken:
-        print(
-            f"{prefix}: warning: {name!r} is also the name of a {taken[name]} model, which that "
-            f"name keeps meaning: use this model by its path, {out} (or rebuild it with --name)",
-            file=sys.stderr,
-        )
+    _write_estimate(out, name, text, prefix)
     recall = (
         ""
         if result.novelty_recall is None
@@ -507,6 +623,164 @@ def _from_detections(args: argparse.Namespace) -> int:
         f"(id {counts[0]}, ood {counts[1]}, bg {counts[2]}){missed}{recall}"
     )
     return 0
+
+
+def _check_estimate_options(
+    args: argparse.Namespace, prefix: str, range_option: str, range_value: str | None
+) -> None:
+    """The option pairs from-detections and from-coco refuse (prior, range, Dirichlet)."""
+    if args.prior is not None and args.sample != "dirichlet":
+        raise UsageError(f"{prefix}: --prior: only meaningful with --sample dirichlet")
+    if (range_value is None) != (args.range_bins is None):
+        given, needed = (
+            (range_option, "--range-bins") if args.range_bins is None
+            else ("--range-bins", range_option)
+        )  # fmt: skip
+        raise UsageError(f"{prefix}: {given}: expected {needed} as well")
+    if range_value is not None and args.sample == "dirichlet":
+        raise UsageError(
+            f"{prefix}: --sample: range-binned rows are fixed, expected --sample fixed with "
+            f"{range_option}"
+        )
+
+
+def _write_estimate(out: Path, name: str, text: str, prefix: str) -> None:
+    """Write a built model file; warn when its name is also a shipped or built-in model's."""
+    try:
+        write_model_file(out, text)
+    except ModelFileError as exc:
+        raise UsageError(str(exc)) from None
+    taken = {e.name: e.origin for e in library.catalogue() if e.origin != "user"}
+    if name in taken:
+        print(
+            f"{prefix}: warning: {name!r} is also the name of a {taken[name]} model, which that "
+            f"name keeps meaning: use this model by its path, {out} (or rebuild it with --name)",
+            file=sys.stderr,
+        )
+
+
+def _from_coco(args: argparse.Namespace) -> int:
+    from navsim.perception.coco import CocoError, estimate_coco, read_coco
+    from navsim.perception.coco import provenance_table as coco_provenance
+
+    out = Path(args.out)
+    name = args.name or out.stem
+    prefix = "navsim perception from-coco"
+    _checked_out(args.out, name, args.force, prefix)
+    _check_estimate_options(args, prefix, "--range-field", args.range_field)
+    if args.novelty_recall is not None:
+        rule = NoveltyRecall(args.novelty_recall, tuple(args.score_fields))
+    elif args.threshold is not None:
+        rule = ObjectnessThreshold(args.threshold, args.objectness_field)
+    else:
+        rule = PredictedLabels("category_id")
+    for option, value in (
+        ("--unknown-category", args.unknown_category),
+        ("--background-category", args.background_category),
+    ):
+        if value is not None and not isinstance(rule, PredictedLabels):
+            raise UsageError(
+                f"{prefix}: {option}: only meaningful with rule (a), the detection's category "
+                "(not with --novelty-recall or --threshold)"
+            )
+    try:
+        coco = read_coco(
+            args.gt, args.detections, rule, known=args.known, unknown=args.unknown,
+            ignore=args.ignore, iou=args.iou, score_floor=args.score_floor,
+            unknown_category=args.unknown_category,
+            background_category=args.background_category, range_field=args.range_field,
+            range_bins_m=args.range_bins,
+        )  # fmt: skip
+        result = estimate_coco(coco, rule, n_bootstrap=args.bootstrap, rng=args.seed)
+    except CocoError as exc:
+        raise UsageError(f"{prefix}: {exc}" if exc.option else str(exc)) from None
+    except DetectionTableError as exc:
+        raise UsageError(f"{prefix}: {exc}") from None
+    model = to_model(
+        result,
+        name=name,
+        description=args.description
+        or f"estimated from the COCO detections {args.detections} on {args.gt}",
+        sample=args.sample,
+        prior=DEFAULT_DIRICHLET_PRIOR if args.prior is None else args.prior,
+    )
+    detected = result.rows_used - result.missed
+    images = len(coco.ground_truth.image_ids)
+    missed = f", {result.missed} missed objects" if result.missed else ""
+    header = [
+        f"Built by `navsim perception from-coco` from {args.gt} (ground truth, {images} images)",
+        f"and {args.detections} ({detected} detections as rows{missed}).",
+        "[counts] is the estimate; [rows] repeats counts / row total for reading; the",
+        "provenance's rule says how detections were matched and labelled, its note the command.",
+    ]
+    if result.intervals is not None:
+        header.append(
+            "[interval95] holds, per entry, the bootstrap 95% interval (images resampled)."
+        )
+    if result.range_counts is not None:
+        header.append(
+            f"[counts_by_range] bins the same detections by {args.range_field} (metres); "
+            "the sampler draws from [rows_by_range]."
+        )
+    if result.detection is not None:
+        header.append("[detection] is detected / (detected + missed) per true class and bin.")
+    text = format_model_file(
+        model,
+        provenance=coco_provenance(result, coco, _coco_command(args)),
+        intervals=result.intervals,
+        detection_intervals=result.detection_intervals,
+        range_intervals=result.range_intervals,
+        header=header,
+    )
+    _write_estimate(out, name, text, prefix)
+    recall = (
+        ""
+        if result.novelty_recall is None
+        else (f", tau = {result.offset:.6g} (ood recall {result.novelty_recall:.4f})")
+    )
+    counts = np.asarray(result.counts).sum(axis=1)
+    print(
+        f"wrote {out}: {len(model.labels)}-label model {name!r} from {detected} detections "
+        f"(id {counts[0]}, ood {counts[1]}, bg {counts[2]}){missed}{recall}; "
+        f"{coco.below_floor} detections below the score floor, {coco.ignored_detections} on "
+        "ignore regions"
+    )
+    return 0
+
+
+def _coco_command(args: argparse.Namespace) -> str:
+    """The from-coco command line with every option that shaped the model, defaults too."""
+    words = ["navsim", "perception", "from-coco", "--gt", args.gt, "--detections"]
+    words += [args.detections, "--known", ",".join(args.known), "--unknown"]
+    words += [",".join(args.unknown)]
+    if args.ignore:
+        words += ["--ignore", ",".join(args.ignore)]
+    words += ["--iou", repr(args.iou), "--score-floor", repr(args.score_floor)]
+    if args.novelty_recall is not None:
+        words += ["--novelty-recall", repr(args.novelty_recall), "--score-fields"]
+        words += list(args.score_fields)
+    elif args.threshold is not None:
+        words += ["--threshold", repr(args.threshold), "--objectness-field"]
+        words += [args.objectness_field]
+    for option, value in (
+        ("--unknown-category", args.unknown_category),
+        ("--background-category", args.background_category),
+    ):
+        if value is not None:
+            words += [option, value]
+    words += ["--bootstrap", str(args.bootstrap), "--seed", str(args.seed)]
+    words += ["--sample", args.sample]
+    if args.prior is not None:
+        words += ["--prior", repr(args.prior)]
+    if args.range_field is not None:
+        words += ["--range-field", args.range_field, "--range-bins"]
+        words += [",".join(f"{e:g}" for e in args.range_bins)]
+    if args.description:
+        words += ["--description", args.description]
+    if args.name:
+        words += ["--name", args.name]
+    words += ["--out", args.out]
+    return shlex.join(words)
 
 
 def _checked_out(text: str, name: str, force: bool, prefix: str) -> None:

@@ -11,7 +11,9 @@ own detector, with a column of true classes (id, ood, bg) and one of three input
 
 A row with an unknown label or a missing value is an error naming the row: nothing is dropped
 silently. The result holds the counts, and stratified bootstrap 95% intervals per entry (rows
-resampled within each true class, the rule refitted in every resample).
+resampled within each true class, the rule refitted in every resample). Where rows are not
+independent (the detections and missed objects of one image), ``estimate(groups=...)``
+resamples whole groups instead (``navsim.perception.coco``).
 
 Beyond the paper, two optional inputs:
 
@@ -53,6 +55,10 @@ MAX_ROW_ERRORS = 20
 
 DEFAULT_BOOTSTRAP = 1000
 """Bootstrap resamples behind the 95% intervals."""
+
+MAX_GROUP_REDRAWS = 100
+"""Group bootstrap: resamples lacking a true class (or bin) redrawn, at most this many times
+the resamples asked for; beyond, the groups are too few to bootstrap and estimate says so."""
 
 _OOD = THREE_WAY_LABELS.index("ood")
 _RECALL_SLACK = 1e-9
@@ -250,6 +256,8 @@ def estimate(
     missed: np.ndarray | None = None,
     ranges_m: np.ndarray | None = None,
     range_bins_m: tuple[float, ...] | None = None,
+    groups: np.ndarray | None = None,
+    group_noun: str = "group",
 ) -> Estimate:
     """Count (true class, predicted label) pairs and bootstrap the row-normalized matrix.
 
@@ -265,12 +273,17 @@ def estimate(
         missed: (n,) True for ground-truth objects the detector did not find (rule (a)).
         ranges_m: (n,) distances in metres, binned by ``range_bins_m`` (both or neither).
         range_bins_m: range-bin edges from 0 (``navsim.perception.model.bin_edges_problem``).
+        groups: (n,) a group key per row (e.g. its image), or None. With groups, every
+            interval (pooled, binned, detection) comes from one cluster bootstrap that draws
+            whole groups with replacement (``_group_bootstrap``), instead of rows within each
+            true class; the point estimates are the same either way.
+        group_noun: what a group is, for the bootstrap's description ("image").
 
     Returns:
         The counts, the intervals, the binned counts and detection probabilities where asked
         for, and a description of the rule as applied.
     """
-    true_all = np.asarray(true, dtype=np.int64)
+    true_all, features_all = np.asarray(true, dtype=np.int64), features
     missed = np.zeros(true_all.size, dtype=bool) if missed is None else np.asarray(missed)
     if (ranges_m is None) != (range_bins_m is None):
         raise ValueError("ranges_m and range_bins_m go together")
@@ -281,7 +294,8 @@ def estimate(
     rule_text, recall = _describe(rule, offset, counts)
     intervals, bootstrap = None, ""
     rng_arg, rng = rng, as_generator(rng)
-    if n_bootstrap > 0:
+    grouped = groups is not None and n_bootstrap > 0
+    if n_bootstrap > 0 and not grouped:
         by_class = [np.flatnonzero(true == c) for c in range(len(TRUE_CLASSES))]
         shares = np.empty((n_bootstrap, len(TRUE_CLASSES), n_labels))
         refit = isinstance(rule, NoveltyRecall)
@@ -310,21 +324,42 @@ def estimate(
     if bins_all is not None:
         binned = _binned(
             rule, true, features, predicted, bins_all[~missed], len(range_bins_m) - 1,
-            n_labels, n_bootstrap, rng,
+            n_labels, 0 if grouped else n_bootstrap, rng,
         )  # fmt: skip
         rule_text += f"; range bins {list(range_bins_m)} m"
     detection = {}
     if missed.any():
         bins = np.zeros(true_all.size, dtype=np.int64) if bins_all is None else bins_all
         n_bins = 1 if range_bins_m is None else len(range_bins_m) - 1
-        detection = _detection(true_all, missed, bins, n_bins, n_bootstrap, rng)
+        detection = _detection(true_all, missed, bins, n_bins, 0 if grouped else n_bootstrap, rng)
         per = " and range bin" if range_bins_m is not None else ""
         rule_text += (
             f"; P(detected) per true class{per} = detected / all rows, "
             f"{int(missed.sum())} rows labelled {MISSED!r}"
         )
-        if n_bootstrap > 0:
+        if n_bootstrap > 0 and not grouped:
             bootstrap += "; detection intervals from binomial resamples"
+    if grouped:
+        resampled = _group_bootstrap(
+            rule, true_all, np.asarray(features_all), missed, np.asarray(groups), bins_all,
+            1 if range_bins_m is None else len(range_bins_m) - 1, n_labels, n_bootstrap, rng,
+            group_noun,
+        )  # fmt: skip
+        intervals = resampled.intervals
+        if bins_all is not None:
+            binned["range_intervals"] = resampled.range_intervals
+        if missed.any():
+            detection["detection_intervals"] = resampled.detection_intervals
+        seed = f", seed {rng_arg}" if isinstance(rng_arg, int) else ""
+        within = " in every range bin" if bins_all is not None else ""
+        bootstrap = (
+            f"95% percentile intervals from {n_bootstrap} bootstrap resamples of the "
+            f"{resampled.groups} {group_noun}s with rows, each drawn {group_noun} with all its "
+            f"rows{seed}; a resample without a detection of every true class{within} is drawn "
+            f"again ({resampled.redrawn} were)"
+            + ("; the offset refitted in each" if isinstance(rule, NoveltyRecall) else "")
+            + ("; detection intervals from the same resamples" if missed.any() else "")
+        )
     return Estimate(
         labels=labels,
         counts=counts,
@@ -403,6 +438,112 @@ def _binned(
                     )
     out["range_intervals"] = _percentiles(shares)
     return out
+
+
+@dataclass(frozen=True)
+class _GroupResamples:
+    """What ``_group_bootstrap`` returns: intervals (None where not asked for) and counts."""
+
+    intervals: np.ndarray
+    range_intervals: np.ndarray | None
+    detection_intervals: np.ndarray | None
+    groups: int
+    redrawn: int
+
+
+def _group_bootstrap(
+    rule: Rule,
+    true: np.ndarray,
+    features: np.ndarray,
+    missed: np.ndarray,
+    groups: np.ndarray,
+    bins: np.ndarray | None,
+    n_bins: int,
+    n_labels: int,
+    n_bootstrap: int,
+    rng: np.random.Generator,
+    noun: str = "group",
+) -> _GroupResamples:
+    """Cluster bootstrap: draw the G groups with replacement, each with all its rows.
+
+    A resample weighs every row by how often its group was drawn; the pooled rows, the binned
+    rows and the detection probabilities of one resample all come from the same draw, so they
+    stay consistent with each other (rule (b) refits its offset on each whole resample). A
+    resample without a detection of some true class (in some bin, with bins) has an undefined
+    row and is drawn again: the intervals are conditional on every row being estimable, and
+    the redraws are counted. Per resample, the generator draws G integers, nothing else.
+
+    Args:
+        rule: the rule, as fitted on the whole table.
+        true: (n,) true-class indices of every row, detected and missed.
+        features: (n, ...) what the rule reads; missed rows are never read.
+        missed: (n,) True for missed objects.
+        groups: (n,) any hashable keys; rows with the same key are resampled together.
+        bins: (n,) range-bin index of every row, or None.
+        n_bins: the number of range bins (1 without bins).
+        n_labels: the number of labels.
+        n_bootstrap: the resamples to keep.
+        rng: the generator of the draws.
+        noun: what a group is, for the error message.
+
+    Raises:
+        DetectionTableError: when more than ``MAX_GROUP_REDRAWS`` times ``n_bootstrap``
+            resamples had to be drawn again (too few groups hold some class or bin).
+    """
+    _, group = np.unique(groups, return_inverse=True)
+    group = group.reshape(-1)
+    n_groups, n_classes = int(group.max()) + 1, len(TRUE_CLASSES)
+    kbin = np.zeros(true.size, dtype=np.int64) if bins is None else np.asarray(bins, np.int64)
+    found = ~missed
+    true_d, feat_d, group_d, kbin_d = true[found], features[found], group[found], kbin[found]
+    stratum_d = kbin_d * n_classes + true_d
+    refit = isinstance(rule, NoveltyRecall)
+    predicted = None if refit else _fit_predict(rule, true_d, feat_d)[0]
+    pooled = np.empty((n_bootstrap, n_classes, n_labels))
+    binned = np.empty((n_bootstrap, n_bins, n_classes, n_labels)) if bins is not None else None
+    detection = np.empty((n_bootstrap, n_classes, n_bins)) if missed.any() else None
+    redrawn, b = 0, 0
+    while b < n_bootstrap:
+        weight = np.bincount(rng.integers(0, n_groups, n_groups), minlength=n_groups)
+        weight_d = weight[group_d]
+        if np.any(np.bincount(stratum_d, weight_d, n_bins * n_classes) == 0):
+            redrawn += 1
+            if redrawn > MAX_GROUP_REDRAWS * n_bootstrap:
+                raise DetectionTableError(
+                    [
+                        f"bootstrap: {redrawn} resamples of the {n_groups} {noun}s lacked a "
+                        "detection of some true class (or range bin), expected most to hold "
+                        f"every one: too few {noun}s hold it (fewer --range-bins, or "
+                        "--bootstrap 0)"
+                    ]
+                )
+            continue
+        if refit:
+            index = np.repeat(np.arange(true_d.size), weight_d)
+            pred_b, _ = _fit_predict(rule, true_d[index], feat_d[index])
+            cells = (kbin_d[index] * n_classes + true_d[index]) * n_labels + pred_b
+            counts = np.bincount(cells, minlength=n_bins * n_classes * n_labels)
+        else:
+            cells = stratum_d * n_labels + predicted
+            counts = np.bincount(cells, weight_d, n_bins * n_classes * n_labels)
+        counts = counts.reshape(n_bins, n_classes, n_labels)
+        rows = counts.sum(axis=0)
+        pooled[b] = rows / rows.sum(axis=1, keepdims=True)
+        if binned is not None:
+            binned[b] = counts / counts.sum(axis=2, keepdims=True)
+        if detection is not None:
+            cell = true * n_bins + kbin
+            objects = np.bincount(cell, weight[group], n_classes * n_bins)
+            detected = np.bincount(cell[found], weight_d, n_classes * n_bins)
+            detection[b] = (detected / objects).reshape(n_classes, n_bins)
+        b += 1
+    return _GroupResamples(
+        intervals=_percentiles(pooled),
+        range_intervals=None if binned is None else _percentiles(binned),
+        detection_intervals=None if detection is None else _percentiles(detection),
+        groups=n_groups,
+        redrawn=redrawn,
+    )
 
 
 def _detection(
