@@ -40,6 +40,12 @@ def add_parser(subparsers) -> None:
         help=f"what to compare (default: {DEFAULT_METRIC})",
     )
     parser.add_argument("--objects", type=int_list, help="only these N values, e.g. 15,30")
+    parser.add_argument(
+        "--variant",
+        metavar="NAME",
+        help="in a sweep with [sweep.vary] variants, compare within this one, e.g. "
+        "perception.range_m=20.0 (default: base, the scenario as its file gives it)",
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object per row")
     parser.set_defaults(handler=_compare)
 
@@ -54,6 +60,15 @@ def _compare(args: argparse.Namespace) -> int:
     except StoreMismatch as exc:
         raise UsageError(f"navsim compare: {exc}") from None
     data = read_sweep(args.out)
+    if args.variant is not None:
+        if args.variant not in data.variants:
+            raise UsageError(
+                f"navsim compare: --variant: {args.variant!r} not in {args.out} (its variants: "
+                f"{', '.join(data.variants)})"
+            )
+        every = data.all_episodes
+        if "variant" in every.columns:
+            data.episodes = every[every["variant"] == args.variant].reset_index(drop=True)
     stored = (data.agents or sorted(set(data.episodes["agent"]))) if len(data.episodes) else []
     if args.objects is not None:
         held = sorted({int(n) for n in data.episodes["n_objects"]}) if len(data.episodes) else []

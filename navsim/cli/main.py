@@ -176,6 +176,20 @@ def _add_sweep(subparsers) -> None:
     )
     sweep.add_argument("--seeds", type=positive_int, help="run seeds 0..K-1")
     sweep.add_argument(
+        "--vary",
+        action="append",
+        metavar="SECTION.FIELD=V1,V2",
+        help="also run the scenario with this field at each value (repeatable; replaces the "
+        "file's [sweep.vary] entry of the same field), e.g. perception.range_m=20,30,40; each "
+        "variant is stored under its own hash and named by what it changes",
+    )
+    sweep.add_argument(
+        "--vary-mode",
+        choices=["grid", "one-at-a-time"],
+        help="combine the varied fields as a full grid (default) or one at a time about the "
+        "base scenario",
+    )
+    sweep.add_argument(
         "--jobs", type=positive_int, help="worker processes (default: all cores, at most one "
         "per episode); 1 runs in this process",
     )  # fmt: skip
@@ -240,7 +254,13 @@ def _objects(text: str) -> list[int]:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from navsim.study.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, with_overrides
+    from navsim.study.scenario import (
+        DEFAULT_SCENARIO,
+        ScenarioError,
+        load_scenario,
+        parse_vary,
+        with_overrides,
+    )
     from navsim.study.store import StoreMismatch, check_folder
     from navsim.study.sweep import BackendError, grid, run_sweep, worker_count
 
@@ -261,7 +281,10 @@ def _sweep(args: argparse.Namespace) -> int:
             agents=None if args.agents is None else args.agents.split(","),
             objects=[n for word in args.objects for n in word] if args.objects else None,
             seeds=args.seeds,
+            vary=[parse_vary(text) for text in args.vary] if args.vary else None,
+            vary_mode=args.vary_mode,
         )
+        variants = spec.variants
     except ScenarioError as exc:
         raise UsageError(f"navsim sweep: {exc}") from None
     until = _until_runner(args)  # None without --until-halfwidth
@@ -274,16 +297,19 @@ def _sweep(args: argparse.Namespace) -> int:
         raise UsageError(f"navsim sweep: {exc}") from None
     episodes = len(grid(spec))
     workers = 1 if args.backend == "dask" else worker_count(args.jobs, episodes)
-    check_work("sweep", spec.scenario, spec.objects, workers=workers, allow=args.allow_large,
-               source=spec.path)  # fmt: skip
+    for variant in variants:
+        where = spec.path if variant.name == "base" else f"{spec.path} (variant {variant.name})"
+        check_work("sweep", variant.scenario, spec.objects, workers=workers,
+                   allow=args.allow_large, source=where)  # fmt: skip
     if args.backend == "dask":
         _check_scheduler(args.scheduler)
+    times = f" x {len(variants)} variants" if len(variants) > 1 else ""
     if until is None:
-        seeds_text = f"{spec.seeds} seeds = {episodes} episodes"
+        seeds_text = f"{spec.seeds} seeds{times} = {episodes} episodes"
     else:
-        most = len(spec.run_agents) * len(spec.objects) * args.max_seeds
+        most = len(spec.run_agents) * len(spec.objects) * args.max_seeds * len(variants)
         seeds_text = (
-            f"up to {args.max_seeds} seeds in blocks of {args.seed_block} = at most {most} "
+            f"up to {args.max_seeds} seeds in blocks of {args.seed_block}{times} = at most {most} "
             f"episodes, until every {args.halfwidth_metric} half-width <= {args.until_halfwidth:g}"
         )
     print(
@@ -457,7 +483,9 @@ def _until_runner(args: argparse.Namespace):
         )  # fmt: skip
         print(
             f"{seeds} seeds: widest {metric} half-width {widest['halfwidth']:.3f} "
-            f"({widest['agent']}, N={widest['n_objects']}), target {target:g}: {verdict}",
+            f"({widest['agent']}, N={widest['n_objects']}"
+            + (f", {widest['variant']}" if "variant" in widest.index else "")
+            + f"), target {target:g}: {verdict}",
             file=sys.stderr,
         )
 
@@ -520,21 +548,27 @@ def _write_report(out: str, *, figures: bool = True) -> int:
     from navsim.study.results import read_sweep
 
     data = read_sweep(out)
-    write_exports(out, data.episodes, data.summary, data.agents)
+    write_exports(out, data.all_episodes, data.variant_summary, data.agents)
     written = ["episodes.csv", "summary.csv", "timings.csv"]
     if not data.summary.empty:
         print(format_summary(data.summary))
         print("\nWhy missions ended and why they were unsafe (rates over all worlds):")
         print(format_causes(data.summary))
+    if len(data.variants) > 1 and not data.variant_summary.empty:
+        from navsim.study.report import format_variants
+
+        print(f"\nSafe-mission rate in each of the {len(data.variants)} variants (base first):")
+        print(format_variants(data.variant_summary))
     comparisons = _write_comparisons(out, data)
     written.append("comparison.csv")
     if figures and not data.summary.empty:
         write_sweep_figures(out, data=data)
         write_html_report(out, data=data, comparisons=comparisons)
         written += ["figures/", "report.html"]
-    errors = int((data.episodes["status"] != "ok").sum()) if len(data.episodes) else 0
+    every = data.all_episodes
+    errors = int((every["status"] != "ok").sum()) if len(every) else 0
     print(
-        f"{len(data.episodes) - errors} episodes ({errors} errors) in {out}: {', '.join(written)}",
+        f"{len(every) - errors} episodes ({errors} errors) in {out}: {', '.join(written)}",
         file=sys.stderr,
     )
     return 0
@@ -641,6 +675,9 @@ def build_parser() -> argparse.ArgumentParser:
     from navsim.cli.compare import add_parser as add_compare_parser
 
     add_compare_parser(subparsers)
+    from navsim.cli.robustness import add_parser as add_robustness_parser
+
+    add_robustness_parser(subparsers)
     return parser
 
 

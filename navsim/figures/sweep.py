@@ -657,6 +657,63 @@ def plot_safe_mission(
     return fig
 
 
+VARIANT_COLUMNS = 4
+"""Panels per row of the variants figure."""
+
+
+def plot_variants(
+    variant_summary: pd.DataFrame,
+    *,
+    agents: Sequence[str] | None = None,
+    labels: dict[str, str] | None = None,
+    upper_bound: str | None = UPPER_BOUND,
+) -> Figure:
+    """Safe-mission rate against N in each ``[sweep.vary]`` variant: one panel per variant.
+
+    Args:
+        variant_summary: ``SweepData.variant_summary`` (a ``variant`` column, base first).
+        agents: agents to show (default: all, in the table's order).
+        labels: legend text per agent (default: the agent's name).
+        upper_bound: the agent drawn black and dashed, where present.
+
+    Returns:
+        A Figure with one Axes per variant, in the table's order (titled by the variant's
+        name), sharing their y axis; per agent a line (``gid`` ``"variant-VARIANT:AGENT"``) over
+        its 95% Wilson band, styled as in every other sweep figure, and one legend beside the
+        first row.
+    """
+    table = variant_summary
+    names = list(dict.fromkeys(table["variant"]))
+    shown = _select(_table(table), agents)
+    styles = agent_styles(_agent_order(_table(table)), labels=labels, upper_bound=upper_bound)
+    rows = math.ceil(len(names) / VARIANT_COLUMNS)
+    columns = min(len(names), VARIANT_COLUMNS)
+    fig = Figure(figsize=(3.3 * columns + 2.6, 2.7 * rows + 0.8), layout="constrained")
+    axes = fig.subplots(rows, columns, squeeze=False, sharey=True)
+    drawn = table[table["agent"].isin(shown)]
+    for k, name in enumerate(names):
+        ax = axes[k // VARIANT_COLUMNS][k % VARIANT_COLUMNS]
+        summary = _table(table[table["variant"] == name])
+        rates = ("safe_mission_rate", "safe_mission_lo", "safe_mission_hi")
+        _line_panel(ax, summary, shown, styles, rates, f"variant-{name}")
+        ax.set_title("\n".join(textwrap.wrap(name, 34)), fontsize=8)
+        ax.set_ylim(-0.03, 1.03)
+        if k % VARIANT_COLUMNS == 0:
+            ax.set_ylabel("safe-mission rate")
+    for k in range(len(names), rows * columns):
+        axes[k // VARIANT_COLUMNS][k % VARIANT_COLUMNS].set_visible(False)
+    fig.suptitle(
+        f"Safe missions in each of {len(names)} variants (base first), "
+        f"{n_text(_n_values(drawn))} (95% CIs over {_seed_note(drawn)})",
+        fontsize=10,
+    )
+    first = axes[0][columns - 1]
+    handles = axes[0][0].get_legend_handles_labels()[0]
+    if handles:
+        legend_beside(first, handles, title="model", handlelength=3.2)
+    return fig
+
+
 def _mark_infeasible(ax: Axes, summary: pd.DataFrame) -> None:
     """Shade the densities where every world's ground truth is proven to admit no path.
 
@@ -1127,6 +1184,10 @@ def write_sweep_figures(
         upper_bound=UPPER_BOUND,
     )
     written = []
+    if len(data.variants) > 1 and not data.variant_summary.empty:
+        figures["variants"] = plot_variants(
+            data.variant_summary, agents=agents, labels=data.labels, upper_bound=UPPER_BOUND
+        )
     for name, fig in figures.items():
         written += save_figure(fig, target / name)
     return written

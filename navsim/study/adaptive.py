@@ -22,6 +22,7 @@ from pathlib import Path
 import pandas as pd
 
 from navsim.study.report import wilson_interval
+from navsim.study.results import label_variants
 from navsim.study.scenario import ScenarioFile, with_overrides
 from navsim.study.store import ResultStore
 from navsim.study.sweep import SweepOutcome, run_sweep
@@ -53,33 +54,40 @@ def halfwidths(
     *,
     metric: str = DEFAULT_METRIC,
     seeds: int,
+    variants: Sequence[str] | None = None,
 ) -> pd.DataFrame:
     """Per (agent, N) cell: episodes, events and the Wilson half-width over seeds 0..seeds-1.
 
-    Only status-ok episodes count; a cell without any has an infinite half-width.
+    Only status-ok episodes count; a cell without any has an infinite half-width. With
+    ``variants`` (names in the episodes' ``variant`` column) a cell is (variant, agent, N).
 
     Returns:
-        Columns agent, n_objects, episodes, events, halfwidth, one row per cell in the order
-        of ``agents`` then ``objects``.
+        Columns agent, n_objects, episodes, events, halfwidth (``variant`` first, with
+        ``variants``), one row per cell in the order of variants, ``agents``, ``objects``.
     """
     if metric not in HALFWIDTH_METRICS:
         raise ValueError(f"metric must be one of {', '.join(HALFWIDTH_METRICS)}, got {metric!r}")
     ok = episodes[(episodes["status"] == "ok") & (episodes["seed"] < seeds)]
+    variants = list(variants) if variants is not None else [None]
     rows = []
-    for agent in agents:
-        for n in objects:
-            cell = ok[(ok["agent"] == agent) & (ok["n_objects"] == n)]
-            events = int(cell[metric].astype(bool).sum())
-            rows.append(
-                {
-                    "agent": agent,
-                    "n_objects": int(n),
-                    "episodes": len(cell),
-                    "events": events,
-                    "halfwidth": wilson_halfwidth(events, len(cell)),
-                }
-            )
-    return pd.DataFrame(rows, columns=["agent", "n_objects", "episodes", "events", "halfwidth"])
+    for variant in variants:
+        inside = ok if variant is None else ok[ok["variant"] == variant]
+        for agent in agents:
+            for n in objects:
+                cell = inside[(inside["agent"] == agent) & (inside["n_objects"] == n)]
+                events = int(cell[metric].astype(bool).sum())
+                rows.append(
+                    {
+                        **({} if variant is None else {"variant": variant}),
+                        "agent": agent,
+                        "n_objects": int(n),
+                        "episodes": len(cell),
+                        "events": events,
+                        "halfwidth": wilson_halfwidth(events, len(cell)),
+                    }
+                )
+    columns = ["agent", "n_objects", "episodes", "events", "halfwidth"]
+    return pd.DataFrame(rows, columns=columns if variants == [None] else ["variant", *columns])
 
 
 @dataclass
@@ -90,6 +98,7 @@ class SeedsOutcome(SweepOutcome):
         seeds: the final seed count (seeds 0..seeds-1 are in the store).
         widest: the largest half-width over the cells at that count.
         widest_cell: (agent, N) of that cell.
+        widest_variant: its variant, in a sweep with ``[sweep.vary]`` variants (else None).
         reached: whether every half-width is within the target.
     """
 
@@ -97,6 +106,7 @@ class SeedsOutcome(SweepOutcome):
     widest: float = math.inf
     widest_cell: tuple[str, int] | None = None
     reached: bool = False
+    widest_variant: str | None = None
 
 
 def sweep_until_halfwidth(
@@ -163,13 +173,20 @@ def sweep_until_halfwidth(
             return result
         store = ResultStore(folder)
         try:
-            episodes = store.episodes()
+            episodes, manifest = store.episodes(), store.manifest()
         finally:
             store.close()
-        table = halfwidths(episodes, spec.run_agents, spec.objects, metric=metric, seeds=seeds)
+        names = [v.name for v in spec.variants] if spec.vary else None
+        if names is not None:
+            episodes = label_variants(episodes, manifest)
+        table = halfwidths(
+            episodes, spec.run_agents, spec.objects, metric=metric, seeds=seeds, variants=names
+        )
         widest = table.loc[table["halfwidth"].idxmax()]
         result.widest = float(widest["halfwidth"])
         result.widest_cell = (str(widest["agent"]), int(widest["n_objects"]))
+        if names is not None:
+            result.widest_variant = str(widest["variant"])
         result.reached = result.widest <= halfwidth
         if on_block is not None:
             on_block(seeds, table)

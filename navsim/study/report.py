@@ -188,15 +188,21 @@ def episode_table(episodes: pd.DataFrame, agents: list[str] | None = None) -> pd
     """The per-episode table as exported: sorted, without timings and timestamps."""
     drop = [*TIMING_COLUMNS, "finished_at"]
     table = episodes.drop(columns=[c for c in drop if c in episodes.columns])
+    first = []  # a variant sweep's rows stay grouped by variant, in the order given
+    if "variant" in table.columns:
+        order = {v: i for i, v in enumerate(dict.fromkeys(table["variant"]))}
+        table = table.assign(_variant=table["variant"].map(order))
+        first = ["_variant"]
     if agents:
         rank = {a: i for i, a in enumerate(agents)}
         table = table.assign(_rank=table["agent"].map(lambda a: rank.get(a, len(rank))))
-        table = table.sort_values(["_rank", "n_objects", "seed"], kind="stable").drop(
-            columns="_rank"
-        )
+        keys = [*first, "_rank", "n_objects", "seed"]
     else:
-        table = table.sort_values(["agent", "n_objects", "seed"], kind="stable")
-    return table.reset_index(drop=True)
+        keys = [*first, "agent", "n_objects", "seed"]
+    table = table.sort_values(keys, kind="stable")
+    return table.drop(columns=[c for c in ("_variant", "_rank") if c in table]).reset_index(
+        drop=True
+    )
 
 
 def write_exports(
@@ -209,7 +215,11 @@ def write_exports(
     folder = Path(folder)
     tables = {
         "episodes": episode_table(episodes, agents),
-        "timings": episodes[[c for c in KEY if c != "scenario_hash"] + list(TIMING_COLUMNS)],
+        "timings": episodes[
+            ["variant"] * ("variant" in episodes.columns)
+            + [c for c in KEY if c != "scenario_hash"]
+            + list(TIMING_COLUMNS)
+        ],
         "summary": summary,
     }
     written = []
@@ -304,4 +314,31 @@ def format_causes(summary: pd.DataFrame) -> str:
             f"{row['stuck_rate']:>7.2f}{row['timeout_rate']:>7.2f}{row['unsafe_rate']:>8.2f}  "
             f"{parts}{row['escape_share']:>8.2f}"
         )
+    return "\n".join(lines)
+
+
+def format_variants(variant_summary: pd.DataFrame, metric: str = "safe_mission") -> str:
+    """A text table of one rate per (variant, agent) and N, for a sweep with variants.
+
+    ``metric`` is a rate of ``summarize`` (``safe_mission``, ``completion``, ``unsafe``,
+    ``collision``); each cell is the rate with its 95% Wilson interval.
+    """
+    ns = sorted(variant_summary["n_objects"].unique())
+    width = max(len("variant"), *(len(str(v)) for v in variant_summary["variant"]))
+    agent_width = max(len("agent"), *(len(str(a)) for a in variant_summary["agent"]))
+    head = f"{'variant':<{width}} {'agent':<{agent_width}} " + " ".join(
+        f"{'N=' + str(n):>18}" for n in ns
+    )
+    lines = [head, "-" * len(head)]
+    for (variant, agent), rows in variant_summary.groupby(["variant", "agent"], sort=False):
+        by_n = rows.set_index("n_objects")
+        cells = []
+        for n in ns:
+            if n not in by_n.index:
+                cells.append(f"{'-':>18}")
+                continue
+            row = by_n.loc[n]
+            rate, lo, hi = row[f"{metric}_rate"], row[f"{metric}_lo"], row[f"{metric}_hi"]
+            cells.append(f"{rate:>6.2f} [{lo:.2f},{hi:.2f}]")
+        lines.append(f"{variant:<{width}} {agent:<{agent_width}} " + " ".join(cells))
     return "\n".join(lines)

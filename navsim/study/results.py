@@ -14,12 +14,20 @@ from pathlib import Path
 import pandas as pd
 
 from navsim.study.report import summarize
+from navsim.study.scenario import BASE_VARIANT
 from navsim.study.store import ResultStore
 
 
 @dataclass
 class SweepData:
-    """A sweep's store read back: episodes, the summary and what the manifest says."""
+    """A sweep's store read back: episodes, the summary and what the manifest says.
+
+    For a sweep with ``[sweep.vary]`` variants, ``episodes`` and ``summary`` are the base
+    scenario's (what every table and figure of a plain sweep shows), and ``all_episodes`` and
+    ``variant_summary`` hold every variant, with a ``variant`` column (``base`` first, then the
+    variants in the order stored) and one column per varied field holding its value. Without
+    variants, ``all_episodes`` is ``episodes`` and ``variant_summary`` is ``summary``.
+    """
 
     episodes: pd.DataFrame
     summary: pd.DataFrame
@@ -27,6 +35,15 @@ class SweepData:
     agents: list[str] | None = None
     baseline: str | None = None
     labels: dict[str, str] = field(default_factory=dict)
+    all_episodes: pd.DataFrame | None = None
+    variant_summary: pd.DataFrame | None = None
+    variants: list[str] = field(default_factory=lambda: [BASE_VARIANT])
+
+    def __post_init__(self) -> None:
+        if self.all_episodes is None:
+            self.all_episodes = self.episodes
+        if self.variant_summary is None:
+            self.variant_summary = self.summary
 
 
 def scenario_order(scenario_text: str) -> tuple[list[str] | None, str | None]:
@@ -82,5 +99,69 @@ def read_sweep(out_folder: str | Path) -> SweepData:
     if agents is not None and len(episodes):
         stored = set(episodes["agent"])
         agents = [a for a in agents if a in stored] + sorted(stored - set(agents))
-    summary = summarize(episodes, agents=agents or None, baseline=baseline)
-    return SweepData(episodes, summary, manifest, agents, baseline, model_labels(episodes))
+    variants = _variants(manifest)
+    if not variants:
+        summary = summarize(episodes, agents=agents or None, baseline=baseline)
+        return SweepData(episodes, summary, manifest, agents, baseline, model_labels(episodes))
+    every = label_variants(episodes, manifest)
+    names = list(dict.fromkeys(v["name"] for v in variants.values()))
+    per_variant = []
+    for name in names:
+        rows = every[every["variant"] == name]
+        table = summarize(rows, agents=agents or None, baseline=baseline)
+        if len(table):
+            keys = rows[[c for c in every.columns[: _leading(every)]]].iloc[:1]
+            for column in reversed(keys.columns):
+                table.insert(0, column, keys[column].iloc[0])
+        per_variant.append(table)
+    base = every[every["variant"] == BASE_VARIANT].drop(columns=every.columns[: _leading(every)])
+    base = base.reset_index(drop=True)
+    summary = summarize(base, agents=agents or None, baseline=baseline)
+    return SweepData(
+        base, summary, manifest, agents, baseline, model_labels(every), every,
+        pd.concat(per_variant, ignore_index=True), names,
+    )  # fmt: skip
+
+
+def _variants(manifest: dict[str, str]) -> dict[str, dict]:
+    """The manifest's variants (row hash -> name and values), base first; {} without any."""
+    try:
+        found = json.loads(manifest.get("variants") or "{}")
+    except json.JSONDecodeError:
+        return {}
+    if not isinstance(found, dict) or not found:
+        return {}
+    own = manifest.get("scenario_hash")
+    return dict(sorted(found.items(), key=lambda item: item[0] != own))
+
+
+def label_variants(episodes: pd.DataFrame, manifest: dict[str, str]) -> pd.DataFrame:
+    """``episodes`` with a leading ``variant`` column and one column per varied field.
+
+    Rows are ordered by variant (base first, then in the manifest's order), then as given.
+    """
+    variants = _variants(manifest)
+    if not variants:
+        return episodes
+    fields = list(dict.fromkeys(k for v in variants.values() for k in v.get("values", {})))
+    hashes = episodes["scenario_hash"]
+    columns = {"variant": hashes.map({h: v["name"] for h, v in variants.items()})}
+    for key in fields:
+        values = {h: _cell(v.get("values", {}).get(key)) for h, v in variants.items()}
+        columns[key] = hashes.map(values)
+    labelled = pd.concat([pd.DataFrame(columns), episodes], axis=1)
+    rank = {v["name"]: i for i, v in enumerate(variants.values())}
+    order = labelled["variant"].map(rank).fillna(len(rank))
+    return labelled.iloc[order.argsort(kind="stable")].reset_index(drop=True)
+
+
+def _cell(value: object) -> object:
+    """A varied field's value as a table cell: lists as their TOML text."""
+    if isinstance(value, list):
+        return "[" + ", ".join(str(v) for v in value) + "]"
+    return value
+
+
+def _leading(labelled: pd.DataFrame) -> int:
+    """How many columns ``label_variants`` put before the store's own (variant + fields)."""
+    return list(labelled.columns).index("scenario_hash")

@@ -23,7 +23,9 @@ rule of model names (letters, digits, ``.``, ``_``, ``-``, starting with a lette
 
 from __future__ import annotations
 
+import copy
 import hashlib
+import itertools
 import json
 import math
 import tomllib
@@ -62,13 +64,41 @@ SECTIONS: dict[str, type] = {
     "scoring": ScoringConfig,
 }
 TOP_LEVEL = {"name", "description", "sweep", "agents", *SECTIONS}
-SWEEP_KEYS = {"objects", "seeds", "baseline", "compare_to", "compare_pairs"}
+SWEEP_KEYS = {"objects", "seeds", "baseline", "compare_to", "compare_pairs", "vary"}
+BASE_VARIANT = "base"
+"""The name of the scenario as its file gives it, among its ``[sweep.vary]`` variants."""
+VARY_MODES = ("grid", "one-at-a-time")
+"""How ``[sweep.vary]`` combines its keys: every combination, or one key at a time about the
+base scenario (the other keys at the base's values)."""
 AGENT_KEYS = ("model", "perception", "detection")
 """Keys of an agent given as a table: its model, and optionally its own sensor."""
 
 
 class ScenarioError(ValueError):
     """A scenario file that cannot be used; the message is one line naming file and field."""
+
+
+@dataclass(frozen=True)
+class Variant:
+    """The scenario with some fields changed: one entry of a ``[sweep.vary]`` grid.
+
+    Attributes:
+        name: ``BASE_VARIANT``, or what it changes, ``perception.range_m=20.0`` (several
+            changes joined by ``,`` in the order of the grid's keys).
+        changes: (dotted field, value) pairs it sets; empty for the base.
+        values: every varied field's value in this variant (the base's where it sets none).
+        scenario: the simulation parameters.
+        agents: agent name -> agent, their own sensors rebuilt with the changed fields.
+        content_hash: ``ScenarioFile.content_hash`` of this variant; rows of the variant are
+            stored under it, so the base and its variants never mix in one folder.
+    """
+
+    name: str
+    changes: tuple[tuple[str, object], ...]
+    values: dict[str, object]
+    scenario: Scenario
+    agents: dict[str, Agent]
+    content_hash: str
 
 
 @dataclass(frozen=True)
@@ -89,6 +119,11 @@ class ScenarioFile:
         compare_pairs: (A, B) pairs compared as well, B against A.
         added_agents: agents that ``--agents`` added to the file's own (name -> the model
             reference as given); they are in ``agents`` and in the content hash too.
+        vary: the ``[sweep.vary]`` grid (or ``--vary``): (dotted field, values) per key, in
+            order; empty for a sweep of the scenario alone.
+        vary_mode: one of ``VARY_MODES``.
+        data: the parsed file, from which each variant is rebuilt and validated.
+        vary_source: where ``vary`` came from, for messages: ``sweep.vary`` or ``--vary``.
     """
 
     path: Path
@@ -102,20 +137,32 @@ class ScenarioFile:
     compare_to: tuple[str, ...] = ()
     compare_pairs: tuple[tuple[str, str], ...] = ()
     added_agents: dict[str, str] = field(default_factory=dict)
+    vary: tuple[tuple[str, tuple[object, ...]], ...] = ()
+    vary_mode: str = "grid"
+    data: dict = field(default_factory=dict, compare=False, repr=False)
+    vary_source: str = "sweep.vary"
 
     @property
     def content_hash(self) -> str:
         """SHA-256 of everything that decides an episode's outcome.
 
         Covers every simulation parameter and every agent's model (labels, matrix, counts,
-        policy, sampling), not the grid of N and seeds, so a sweep can be extended in place.
+        policy, sampling), not the grid of N, seeds and variants, so a sweep can be extended in
+        place; each variant has its own (``Variant.content_hash``).
         """
-        payload = {
-            "scenario": _plain(self.scenario),
-            "agents": {name: _model_identity(agent) for name, agent in self.agents.items()},
-        }
-        text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(text.encode()).hexdigest()
+        return _content_hash(self.scenario, self.agents)
+
+    @property
+    def variants(self) -> tuple[Variant, ...]:
+        """The base scenario, then every variant of ``vary`` that differs from all before it.
+
+        A combination whose content hash equals the base's (it sets the base's own values)
+        or an earlier variant's is that one and is not listed again.
+
+        Raises:
+            ScenarioError: a value the scenario file would refuse, naming the key and value.
+        """
+        return _variants(self)
 
 
 def load_scenario(path: str | Path) -> ScenarioFile:
@@ -135,6 +182,13 @@ def load_scenario(path: str | Path) -> ScenarioFile:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    spec = _parse(path, text, data)
+    spec.variants  # noqa: B018 - every variant is validated when the file is read
+    return spec
+
+
+def _parse(path: Path, text: str, data: dict) -> ScenarioFile:
+    """The scenario file of the parsed TOML ``data`` (``load_scenario`` without the reading)."""
 
     def fail(field: str, problem: str) -> typing.NoReturn:
         raise ScenarioError(f"{path}: {field}: {problem}")
@@ -193,6 +247,7 @@ def load_scenario(path: str | Path) -> ScenarioFile:
             "sweep.baseline", f"expected one of the agents ({', '.join(agents)}), got {baseline!r}"
         )
     compare_to, pairs = _references(sweep, agents, fail)
+    vary, mode = _vary_table(sweep.get("vary", {}), "sweep.vary", fail)
     return ScenarioFile(
         path=path,
         text=text,
@@ -204,7 +259,157 @@ def load_scenario(path: str | Path) -> ScenarioFile:
         baseline=baseline,
         compare_to=compare_to,
         compare_pairs=pairs,
+        vary=vary,
+        vary_mode=mode,
+        data=data,
     )
+
+
+def _vary_table(
+    table: object, where: str, fail
+) -> tuple[tuple[tuple[str, tuple[object, ...]], ...], str]:
+    """The (dotted field, values) pairs and mode of a ``[sweep.vary]`` table, shape-checked.
+
+    Keys may be written quoted (``"perception.range_m" = [...]``) or as TOML's nested tables
+    (``perception.range_m = [...]`` unquoted); ``mode`` is one of ``VARY_MODES``. The values
+    themselves are checked when the variants are built (``ScenarioFile.variants``).
+    """
+    if not isinstance(table, dict):
+        fail(where, 'expected a table of "section.field" = [values]')
+    mode = table.get("mode", "grid")
+    if mode not in VARY_MODES:
+        fail(f"{where}.mode", f"expected one of {', '.join(VARY_MODES)}, got {mode!r}")
+    flat: list[tuple[str, object]] = []
+    for key, value in table.items():
+        if key == "mode":
+            continue
+        if isinstance(value, dict) and "." not in key:  # perception.range_m = [...] unquoted
+            flat += [(f"{key}.{inner}", v) for inner, v in value.items()]
+        else:
+            flat.append((key, value))
+    vary = []
+    for key, values in flat:
+        section, _, name = key.partition(".")
+        known = {f.name for f in fields(SECTIONS[section])} if section in SECTIONS else set()
+        if name not in known:
+            fail(
+                f"{where}.{key}",
+                "unknown field (expected section.field of a scenario file, e.g. "
+                f"perception.range_m; sections: {', '.join(SECTIONS)})",
+            )
+        if not isinstance(values, list) or not values:
+            fail(f"{where}.{key}", f"expected a non-empty list of values, got {values!r}")
+        if any(values.count(v) > 1 for v in values):
+            fail(f"{where}.{key}", f"expected distinct values, got {values!r}")
+        vary.append((key, tuple(values)))
+    return tuple(vary), mode
+
+
+def _content_hash(scenario: Scenario, agents: dict[str, Agent]) -> str:
+    payload = {
+        "scenario": _plain(scenario),
+        "agents": {name: _model_identity(agent) for name, agent in agents.items()},
+    }
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _variants(spec: ScenarioFile) -> tuple[Variant, ...]:
+    keys = [key for key, _ in spec.vary]
+    base_values = {key: _field_value(spec.scenario, key) for key in keys}
+    base = Variant(BASE_VARIANT, (), base_values, spec.scenario, spec.agents, spec.content_hash)
+    if not spec.vary:
+        return (base,)
+    if spec.vary_mode == "grid":
+        combos = [
+            tuple(zip(keys, values)) for values in itertools.product(*(v for _, v in spec.vary))
+        ]
+    else:
+        combos = [((key, value),) for key, values in spec.vary for value in values]
+    found, seen = [base], {base.content_hash}
+    for changes in combos:
+        variant = _variant(spec, changes, base_values)
+        if variant.content_hash not in seen:
+            seen.add(variant.content_hash)
+            found.append(variant)
+    return tuple(found)
+
+
+def _variant(spec: ScenarioFile, changes, base_values: dict[str, object]) -> Variant:
+    """``spec`` with ``changes`` applied to its file and validated as the file would be."""
+    data = copy.deepcopy(spec.data)
+    data.get("sweep", {}).pop("vary", None)
+    for key, value in changes:
+        section, _, name = key.partition(".")
+        table = data.setdefault(section, {})
+        if not isinstance(table, dict):
+            break  # the base's own parse refused this already
+        table[name] = value
+    shown = ", ".join(f"{k} = {_toml_text(v)}" for k, v in changes)
+    try:
+        parsed = _parse(spec.path, spec.text, data)
+    except ScenarioError as exc:
+        problem = str(exc).removeprefix(f"{spec.path}: ")
+        if spec.vary_source == "--vary":
+            raise ScenarioError(f"--vary: {shown}: {problem}") from None
+        raise ScenarioError(f"{spec.path}: sweep.vary: {shown}: {problem}") from None
+    agents = {**parsed.agents, **{name: spec.agents[name] for name in spec.added_agents}}
+    applied = tuple(
+        (key, _field_value(parsed.scenario, key))
+        for key, _ in changes
+        if _field_value(parsed.scenario, key) != base_values[key]
+    )
+    name = ",".join(f"{key}={_toml_text(value)}" for key, value in applied)
+    values = {**base_values, **dict(applied)}
+    return Variant(
+        name, applied, values, parsed.scenario, agents, _content_hash(parsed.scenario, agents)
+    )
+
+
+def _field_value(scenario: Scenario, key: str) -> object:
+    section, _, name = key.partition(".")
+    return getattr(getattr(scenario, section), name)
+
+
+def _toml_text(value: object) -> str:
+    """A field's value as a scenario file writes it: ``20.0``, ``true``, ``rk4``, ``[1.0, 0.5]``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(_toml_text(v) for v in value) + "]"
+    return str(value)
+
+
+def parse_vary(text: str) -> tuple[str, tuple[object, ...]]:
+    """``--vary KEY=V1,V2,...``: the dotted field and its values, each read as a TOML value.
+
+    A value that is not TOML (``rk4``) is taken as a string; commas inside brackets belong to a
+    list value (``planner.fine_cells_m=[1.0],[1.0,0.5]``).
+
+    Raises:
+        ScenarioError: without ``=`` or without values.
+    """
+    key, sep, rest = text.partition("=")
+    if not sep or not key.strip() or not rest.strip():
+        raise ScenarioError(
+            f"--vary: expected SECTION.FIELD=VALUE[,VALUE...], e.g. perception.range_m=20,30, "
+            f"got {text!r}"
+        )
+    words, depth, start = [], 0, 0
+    for i, char in enumerate(rest + ","):
+        depth += {"[": 1, "]": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            words.append(rest[start:i].strip())
+            start = i + 1
+    values = []
+    for word in words:
+        if not word:
+            raise ScenarioError(f"--vary: {key.strip()}: an empty value in {rest!r}")
+        try:
+            values.append(tomllib.loads(f"v = {word}")["v"])
+        except tomllib.TOMLDecodeError:
+            values.append(word)
+    return key.strip(), tuple(values)
 
 
 def _references(
@@ -302,8 +507,13 @@ def with_overrides(
     agents: list[str] | None = None,
     objects: list[int] | None = None,
     seeds: int | None = None,
+    vary: list[tuple[str, tuple[object, ...]]] | None = None,
+    vary_mode: str | None = None,
 ) -> ScenarioFile:
-    """The same scenario on a narrower or wider grid (``--agents``, ``--objects``, ``--seeds``).
+    """The same scenario on another grid: ``--agents``, ``--objects``, ``--seeds``, ``--vary``.
+
+    ``vary`` keys replace the file's own ``[sweep.vary]`` entries of the same field and add the
+    others after them; every resulting variant is validated as a scenario file's would be.
 
     Each ``agents`` entry is an agent of the scenario, which is selected, or a perception model
     (a name, or a path relative to the working directory), which is added as an agent named
@@ -311,7 +521,7 @@ def with_overrides(
 
     Raises:
         ScenarioError: for an entry that is neither, or an added model whose name is already
-            another agent of the scenario.
+            another agent of the scenario; for a ``vary`` key or value a file would refuse.
     """
     run_agents, all_agents, added = spec.run_agents, spec.agents, dict(spec.added_agents)
     if agents is not None:
@@ -339,14 +549,35 @@ def with_overrides(
     )
     if problem is not None:
         raise ScenarioError(f"--{problem[0]}: {problem[1]}")
-    return replace(
+    grid = dict(spec.vary)
+    if vary is not None or vary_mode is not None:
+
+        def fail(field: str, problem: str) -> typing.NoReturn:
+            raise ScenarioError(f"--vary: {field.removeprefix('vary.')}: {problem}")
+
+        table = {**grid, **dict(vary or [])}
+        checked, mode = _vary_table(
+            {**{k: list(v) for k, v in table.items()}, "mode": vary_mode or spec.vary_mode},
+            "vary",
+            fail,
+        )
+        grid = dict(checked)
+    else:
+        mode = spec.vary_mode
+    changed = replace(
         spec,
         agents=all_agents,
         run_agents=run_agents,
         objects=tuple(objects) if objects is not None else spec.objects,
         seeds=seeds if seeds is not None else spec.seeds,
         added_agents=added,
+        vary=tuple(grid.items()),
+        vary_mode=mode,
+        vary_source="--vary" if vary else spec.vary_source,
     )
+    if vary is not None or vary_mode is not None or agents is not None:
+        changed.variants  # noqa: B018 - validates every variant now, as a file's would be
+    return changed
 
 
 def _added_agent(spec: ScenarioFile, ref: str) -> Agent:

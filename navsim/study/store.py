@@ -209,12 +209,28 @@ def _manifest(db: sqlite3.Connection, path: Path) -> dict[str, str] | None:
     return dict(db.execute("SELECT key, value FROM manifest").fetchall())
 
 
-def _check_rows(db: sqlite3.Connection, path: Path, scenario_hash: str | None) -> None:
+def stored_hashes(manifest: dict[str, str]) -> list[str]:
+    """The scenario hashes a store's rows may hold: its scenario's, then its variants'."""
+    own = manifest.get("scenario_hash")
+    try:
+        variants = json.loads(manifest.get("variants") or "{}")
+    except json.JSONDecodeError:
+        variants = {}
+    found = [own] if own is not None else []
+    return found + [h for h in (variants if isinstance(variants, dict) else {}) if h != own]
+
+
+def _check_rows(db: sqlite3.Connection, path: Path, manifest: dict[str, str]) -> None:
     """Refuse the first row a typed column of which does not parse; one query, one pass."""
     checks = list(_CHECKS)
+    scenario_hash = manifest.get("scenario_hash")
+    allowed = stored_hashes(manifest)
     if scenario_hash is not None:
-        checks.append(("scenario_hash", "scenario_hash != ?", f"{scenario_hash[:12]}..."))
-    held = () if scenario_hash is None else (scenario_hash,)
+        marks = ", ".join("?" * len(allowed))
+        checks.append(
+            ("scenario_hash", f"scenario_hash NOT IN ({marks})", f"{scenario_hash[:12]}...")
+        )
+    held = () if scenario_hash is None else tuple(allowed)
     where = " OR ".join(f"({condition})" for _, condition, _ in checks)
     found = db.execute(f"SELECT rowid FROM episodes WHERE {where} LIMIT 1", held).fetchone()
     if found is None:
@@ -257,7 +273,7 @@ def _inspect(folder: str | Path, *, rows: bool) -> dict[str, str] | None:
             if manifest is None:
                 return {}
             if rows:
-                _check_rows(db, path, manifest.get("scenario_hash"))
+                _check_rows(db, path, manifest)
             return manifest
         finally:
             db.close()
@@ -468,6 +484,8 @@ class ResultStore:
                 created_at=_now(),
                 **(extra or {}),
             )
+        elif extra and "variants" in extra:  # the union over runs (sweep.variants_manifest)
+            self._set_manifest(variants=extra["variants"])
 
     def manifest(self) -> dict[str, str]:
         """The manifest as a dict of strings."""

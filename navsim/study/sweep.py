@@ -32,8 +32,8 @@ from navsim.config import Scenario
 from navsim.episode import run_episode
 from navsim.kernels import compile_for
 from navsim.stages import Stages
-from navsim.study.scenario import ScenarioFile
-from navsim.study.store import ResultStore, check_folder
+from navsim.study.scenario import BASE_VARIANT, ScenarioFile, Variant
+from navsim.study.store import ResultStore, check_folder, read_manifest
 from navsim.study.workers import Lost, WorkerPool
 
 if TYPE_CHECKING:
@@ -62,22 +62,25 @@ class BackendError(RuntimeError):
 
 @dataclass(frozen=True)
 class Cell:
-    """One episode of the grid."""
+    """One episode of the grid; ``variant`` names a ``[sweep.vary]`` variant."""
 
     agent: str
     n_objects: int
     seed: int
+    variant: str = BASE_VARIANT
 
 
 def grid(spec: ScenarioFile) -> list[Cell]:
-    """All episodes of a sweep, N-major, then seed, then agent.
+    """All episodes of a sweep, N-major, then seed, then variant, then agent.
 
     A partial run therefore holds complete (N, seed) pairs for paired comparison.
     """
+    variants = [v.name for v in spec.variants]
     return [
-        Cell(agent, n, seed)
+        Cell(agent, n, seed, variant)
         for n in spec.objects
         for seed in range(spec.seeds)
+        for variant in variants
         for agent in spec.run_agents
     ]
 
@@ -226,13 +229,14 @@ def run_sweep(
     scenario_hash = spec.content_hash if stages is None else stages.key(spec.content_hash)
     check_folder(folder, scenario_hash, recompute=recompute)
     client = _dask_client(scheduler) if backend == "dask" else None
+    existing = None if recompute else (read_manifest(folder) or {}).get("variants")
     store = ResultStore(
         folder,
         scenario_hash=scenario_hash,
         scenario_text=spec.text,
         scenario_name=spec.scenario.name,
         recompute=recompute,
-        extra=_manifest_extra(spec, stages),
+        extra=_manifest_extra(spec, stages, existing),
     )
     try:
         return _run(
@@ -303,13 +307,36 @@ def worker_count(jobs: int | None, episodes: int) -> int:
     return max(1, min(jobs or os.cpu_count() or 1, episodes))
 
 
-def _manifest_extra(spec: ScenarioFile, stages: Stages | None) -> dict[str, str] | None:
+def _manifest_extra(
+    spec: ScenarioFile, stages: Stages | None, existing: str | None = None
+) -> dict[str, str] | None:
     extra = {}
     if spec.added_agents:
         extra["added_agents"] = json.dumps(spec.added_agents)
     if stages is not None:
         extra["stages"] = stages.name
+    if spec.vary:
+        extra["variants"] = json.dumps(variants_manifest(spec, stages, existing))
     return extra or None
+
+
+def variants_manifest(
+    spec: ScenarioFile, stages: Stages | None = None, existing: str | None = None
+) -> dict[str, dict]:
+    """The manifest's ``variants`` entry: row hash -> {"name", "values"} of every variant.
+
+    Merged with an ``existing`` entry (JSON), so a folder resumed with another grid still
+    names the variants an earlier run stored.
+    """
+    found = json.loads(existing) if existing else {}
+    for variant in spec.variants:
+        key = variant.content_hash if stages is None else stages.key(variant.content_hash)
+        found[key] = {"name": variant.name, "values": _plain_values(variant.values)}
+    return found
+
+
+def _plain_values(values: dict[str, object]) -> dict[str, object]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
 
 
 def _run(
@@ -324,18 +351,23 @@ def _run(
     stages: Stages | None,
 ) -> SweepOutcome:
     store.mark_started(command)
-    done = store.done_keys(scenario_hash)
+    variants = {v.name: v for v in spec.variants}
+    hashes = {
+        name: v.content_hash if stages is None else stages.key(v.content_hash)
+        for name, v in variants.items()
+    }
+    done = {(name, *key) for name, h in hashes.items() for key in store.done_keys(h)}
     cells = grid(spec)
-    todo = [c for c in cells if (c.agent, c.n_objects, c.seed) not in done]
+    todo = [c for c in cells if (c.variant, c.agent, c.n_objects, c.seed) not in done]
     if todo and client is None:
-        _compile_first(spec, todo)  # before the clock starts: the rate is the episodes'
+        _compile_first(variants, todo)  # before the clock starts: the rate is the episodes'
     start = time.perf_counter()
     outcome = SweepOutcome(
         total=len(cells), skipped=len(cells) - len(todo), ran=0, errors=0, elapsed_s=0.0,
         workers=0 if client is not None else worker_count(jobs, len(todo)),
     )  # fmt: skip
     bar = SweepBar(len(todo), progress, wave=max(1, outcome.workers))
-    rows = _execute(spec, scenario_hash, todo, jobs, client, episode_timeout_s, stages)
+    rows = _execute(variants, hashes, todo, jobs, client, episode_timeout_s, stages)
     try:
         for row in rows:
             store.put(row)
@@ -360,8 +392,8 @@ def _count(outcome: SweepOutcome, row: dict) -> None:
 
 
 def _execute(
-    spec: ScenarioFile,
-    scenario_hash: str,
+    variants: dict[str, Variant],
+    hashes: dict[str, str],
     todo: list[Cell],
     jobs: int | None,
     client: Client | None,
@@ -378,7 +410,8 @@ def _execute(
     shipped = None if stages is None else cloudpickle.dumps(stages)
 
     def arguments(c: Cell) -> tuple:
-        return spec.scenario, scenario_hash, spec.agents[c.agent], c, shipped
+        variant = variants[c.variant]
+        return variant.scenario, hashes[c.variant], variant.agents[c.agent], c, shipped
 
     if client is not None:
         tasks = (joblib.delayed(run_cell)(*arguments(c)) for c in todo)
@@ -393,11 +426,12 @@ def _execute(
         tasks = ((c, arguments(c)) for c in todo)
         for cell, row in pool.map_unordered(tasks, group=lambda c: (c.n_objects, c.seed)):
             if isinstance(row, Lost):
-                row = lost_row(scenario_hash, spec.agents[cell.agent], cell, row)
+                variant = variants[cell.variant]
+                row = lost_row(hashes[cell.variant], variant.agents[cell.agent], cell, row)
             yield row
 
 
-def _compile_first(spec: ScenarioFile, todo: list[Cell]) -> None:
+def _compile_first(variants: dict[str, Variant], todo: list[Cell]) -> None:
     """Compile the kernels here, once, when numba's cache lacks them (``navsim.kernels``).
 
     Else every local worker compiles the same kernels at the same time, silently. The episode
@@ -405,7 +439,8 @@ def _compile_first(spec: ScenarioFile, todo: list[Cell]) -> None:
     """
     first = min(todo, key=lambda c: (c.n_objects, c.seed))
     try:
-        compile_for(spec.scenario, spec.agents[first.agent], first.n_objects)
+        variant = variants[first.variant]
+        compile_for(variant.scenario, variant.agents[first.agent], first.n_objects)
     except Exception:  # noqa: BLE001 - the sweep's own episode records it
         pass
 

@@ -299,6 +299,7 @@ OBJECTS_COMMANDS = {
     ("render",): ["--out", "{tmp}/f.mp4"],
     ("view",): [],
     ("compare",): ["{store}"],
+    ("robustness",): ["{store}", "--agents", "oracle,binary-t075"],
 }
 WORK_REFUSAL = "N = 1,000,000,000 objects is more than the 100,000 checked"
 
@@ -330,8 +331,8 @@ def test_a_billion_objects_is_refused_by_every_command(
     out, err = capfd.readouterr()
     assert code == 2 and out == "", err
     (line,) = err.splitlines()
-    if command == ("compare",):  # a filter on the store's N values, no work
-        assert line.startswith(f"navsim compare: --objects: 1000000000 not in {store}")
+    if command in {("compare",), ("robustness",)}:  # a filter on the store's N values
+        assert line.startswith(f"navsim {command[0]}: --objects: 1000000000 not in {store}")
     else:
         assert line.startswith(f"navsim {' '.join(command)}: {WORK_REFUSAL}")
         assert line.endswith("--allow-large starts it anyway")

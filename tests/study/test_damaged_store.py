@@ -22,6 +22,7 @@ OVERRIDES = ["--agents", "oracle", "--objects", "0", "--seeds", "1"]
 COMMANDS = {
     "report": ["report", "{store}", "--no-figures"],
     "compare": ["compare", "{store}"],
+    "robustness": ["robustness", "{store}", "--agents", "oracle,x"],
     "plot": ["plot", "{store}"],
     "sweep": ["sweep", str(SMALL), *OVERRIDES, "--out", "{store}", "--no-progress"],
 }
