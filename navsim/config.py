@@ -174,6 +174,10 @@ MIN_HEADING_SPEED_MPS = 0.001
 drone at rest (the episode fast-forwards it) must not turn its sensor."""
 
 
+RANGE_TO = ("centre", "surface")
+"""Where ``perception.range_m`` is measured to: an object's centre (default) or its surface."""
+
+
 @dataclass(frozen=True)
 class PerceptionConfig:
     """Sensor range, viewpoint persistence, and the opt-in sensing beyond the paper.
@@ -192,9 +196,15 @@ class PerceptionConfig:
     occlusion: bool = _opt_in(False)  # paper: none; true: id/ood spheres block the line of sight
     redraw_keep_probability: float = _opt_in(0.0)  # paper: 0, every redraw is independent
     heading_min_speed_mps: float = _opt_in(0.1)  # default: below it the heading is held
+    range_to: str = _opt_in("centre")  # default: range_m to the object's centre; "surface":
+    # to its surface (an object is in range while its nearest point is), range bins unchanged
 
     def __post_init__(self) -> None:
         _positive("perception.range_m", self.range_m)
+        if self.range_to not in RANGE_TO:
+            raise ValueError(
+                f"perception.range_to must be one of {', '.join(RANGE_TO)}, got {self.range_to!r}"
+            )
         _positive("perception.redraw_distance_m", self.redraw_distance_m)
         if not 0 < self.redraw_angle_deg <= 180:
             raise ValueError(

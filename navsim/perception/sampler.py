@@ -91,6 +91,11 @@ class LabelSampler:
     ) -> None:
         self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self._radii = np.asarray(world.radii_m, dtype=np.float64)
+        surface = config.range_to == "surface"
+        self._reach_m = self._radii.copy() if surface else np.zeros(len(self._radii))
+        self._widest_m = config.range_m + (
+            float(self._reach_m.max()) if surface and len(self._radii) else 0.0
+        )
         self._index = world.index
         self._class_list = world.classes.tolist()
         self._cumulative = np.cumsum(np.asarray(matrix, dtype=float), axis=1)
@@ -149,6 +154,8 @@ class LabelSampler:
         near, in_range, due = _visibility(
             position,
             self._centres,
+            self._reach_m,
+            self._widest_m,
             self._last_draw_m,
             self._index.arrays,
             config.range_m,
@@ -225,8 +232,12 @@ class LabelSampler:
 
 
 @numba.njit(cache=True)
-def _visibility(position, centres, last_draw, index, range_m, redraw_m, cos_redraw):
+def _visibility(position, centres, reach, widest, last_draw, index, range_m, redraw_m, cos_redraw):
     """Which objects are in range, and which of them have a draw due.
+
+    Object i is in range while its centre is within ``range_m + reach[i]`` (``reach`` is 0
+    for the range to the centre, the object's radius for the range to its surface);
+    ``widest`` is ``range_m`` + the largest reach.
 
     Returns (near, in range, due): the objects the spatial index finds within range
     (ascending), and per object of them whether it is in range and whether a draw is due
@@ -236,7 +247,7 @@ def _visibility(position, centres, last_draw, index, range_m, redraw_m, cos_redr
     vector (drone at the centre) counts as no turn.
     """
     starts, order, dims, cell, indexed = index
-    among = near_point(starts, order, dims, cell, indexed, position, range_m)
+    among = near_point(starts, order, dims, cell, indexed, position, widest)
     n = among.shape[0]
     in_range = np.zeros(n, dtype=np.bool_)
     due = np.zeros(n, dtype=np.bool_)
@@ -246,7 +257,7 @@ def _visibility(position, centres, last_draw, index, range_m, redraw_m, cos_redr
         o1 = position[1] - centres[i, 1]
         o2 = position[2] - centres[i, 2]
         d2 = o0 * o0 + o1 * o1 + o2 * o2
-        if d2 > range_m * range_m:
+        if d2 > (range_m + reach[i]) * (range_m + reach[i]):
             continue
         in_range[k] = True
         if last_draw[i, 0] != last_draw[i, 0]:

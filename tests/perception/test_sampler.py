@@ -59,6 +59,19 @@ def test_range_is_thirty_metres_centre_to_centre():
     assert sampler.draws == 1 and sampler.labels[0] != UNSEEN
 
 
+def test_range_to_the_surface_adds_the_objects_radius():
+    """range_to = "surface": a 1 m sphere is seen from 31 m (its surface at 30 m), not 31.01."""
+    surface = PerceptionConfig(range_to="surface")
+    sampler = one_object_sampler(surface)
+    sampler.perceive(np.array([31.01, 0.0, 0.0]))
+    assert sampler.draws == 0
+    sampler.perceive(np.array([30.99, 0.0, 0.0]))
+    assert sampler.draws == 1 and sampler.labels[0] != UNSEEN
+    centre = one_object_sampler()
+    centre.perceive(np.array([30.99, 0.0, 0.0]))
+    assert centre.draws == 0
+
+
 def test_labels_outlive_leaving_the_range():
     sampler = one_object_sampler()
     sampler.perceive(np.array([20.0, 0.0, 0.0]))
