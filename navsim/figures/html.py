@@ -25,7 +25,7 @@ from pathlib import Path
 import pandas as pd
 from matplotlib.figure import Figure
 
-from navsim.figures.sweep import PLANE_RANGE, PNG_DPI, UPPER_BOUND, sweep_figures
+from navsim.figures.sweep import PLANE_RANGE, PNG_DPI, UPPER_BOUND, plot_variants, sweep_figures
 from navsim.study.compare import FAMILY_ALPHA, families, format_p, sweep_data_comparisons
 from navsim.study.results import SweepData, read_sweep
 
@@ -53,6 +53,10 @@ CAPTIONS = {
         "weighted by path length) and SCT (success weighted by completion time: completed x "
         "T* / max(T, T*), T* the fastest completion along the ground-truth path)."
     ),
+    "variants": (
+        "Safe-mission rate against N in each [sweep.vary] variant, base first (95% Wilson "
+        "bands); every other figure and table of this page is the base scenario's."
+    ),
 }
 
 FIGURE_TITLES = {
@@ -60,6 +64,7 @@ FIGURE_TITLES = {
     "safe_mission": "Safe missions",
     "metrics": "Completion, unsafe rate, time, SPL, SCT",
     "unsafe_causes": "Why missions were unsafe",
+    "variants": "Safe missions in each variant",
 }
 """Table-of-contents entry of each figure (its key where it has none)."""
 
@@ -362,6 +367,10 @@ def build_html_report(
         objects_range=objects_range,
         upper_bound=UPPER_BOUND,
     )
+    if len(data.variants) > 1 and not data.variant_summary.empty:
+        figures["variants"] = plot_variants(
+            data.variant_summary, agents=agents, labels=data.labels, upper_bound=UPPER_BOUND
+        )
     if comparisons is None:
         comparisons = sweep_data_comparisons(data)
     if agents is not None and not comparisons.empty:

@@ -197,7 +197,7 @@ def robustness(
     if agent_a == agent_b:
         raise ValueError(f"agents A and B must differ, got {agent_a!r} twice")
     variant = _variant_column(episodes)
-    rates = agent_rates(episodes, metric)
+    rates = agent_rates(episodes, metric).sort_index()  # lexsorted: fast, warning-free lookups
     parts = []
     for name in variants_of(episodes):
         part = compare(episodes[variant == name], [(agent_a, agent_b)], metric=metric,

@@ -212,6 +212,7 @@ def test_compare_within_a_variant_and_the_summary_per_variant(tmp_path, capsys):
     summary = pd.read_csv(out / "summary.csv")
     assert list(summary.columns[:3]) == ["variant", "perception.range_m", "agent"]
     assert len(summary) == 4 and (out / "figures" / "variants.png").exists()
+    assert 'id="variants"' in (out / "report.html").read_text()  # and on the page
     # compare --variant pairs the seeds within that variant: recomputed from episodes.csv
     assert main(["compare", str(out), "--variant", "perception.range_m=12.0", "--json"]) == 0
     row = json.loads(capsys.readouterr().out.strip().splitlines()[0])
