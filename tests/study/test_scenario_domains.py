@@ -20,6 +20,7 @@ from navsim.config import (
     MAX_SPEED_MPS,
     MIN_DRONE_RADIUS_M,
     MIN_HEADING_SPEED_MPS,
+    RANGE_TO,
     ZONE_CONVENTIONS,
     PlannerConfig,
     Scenario,
@@ -81,6 +82,7 @@ INSIDE = {
     "perception.occlusion": st.booleans(),
     "perception.redraw_keep_probability": st.floats(0.0, 1.0),
     "perception.heading_min_speed_mps": at_least(MIN_HEADING_SPEED_MPS),
+    "perception.range_to": st.sampled_from(RANGE_TO),
     "planner.cell_m": st.floats(1.0, 24.0, exclude_min=True),
     "planner.max_expansions": st.integers(0, MAX_COUNT),
     "planner.lookahead_m": positive(),
@@ -104,7 +106,7 @@ INSIDE = {
 # are left out: a zone no draw clears is refused by the world (see below), not by the file
 FLY = (
     "drone.max_accel_mps2", "drone.max_speed_mps", "drone.radius_m", "drone.integrator",
-    "perception.range_m", "perception.fov_deg", "perception.occlusion",
+    "perception.range_m", "perception.fov_deg", "perception.occlusion", "perception.range_to",
     "perception.redraw_keep_probability", "planner.cell_m", "planner.lookahead_m",
     "planner.corner_speed_mps", "planner.speed_gain", "planner.escape_weight",
     "planner.body_allowance_m", "planner.fine_cells_m", "world.radius_range_m",
@@ -128,6 +130,7 @@ OUTSIDE = {
     "drone.radius_m": (0.0, -0.25, 0.0009, 12.0),
     "drone.physics_timestep_s": (0.0, -0.02, 0.03),
     "drone.integrator": ("verlet",),
+    "perception.range_to": ("edge",),
     "perception.range_m": (0.0, -30.0),
     "perception.redraw_distance_m": (0.0, -5.0),
     "perception.redraw_angle_deg": (0.0, -25.0, 180.5),
