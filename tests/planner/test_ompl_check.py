@@ -233,10 +233,10 @@ def test_ompl_output_does_not_reach_the_terminal():
         import sys
         from navsim.cli.main import main
         sys.exit(main(["check-planner", "--worlds", "1", "--objects", "15", "--time-limit",
-                       "0.2", "--json"]))
+                       "0.2", "--json", "--no-progress"]))
         """
     )
-    assert command.stderr == ""
+    assert command.stderr == ""  # nothing of OMPL's (nor a progress bar: --no-progress)
     assert command.returncode == 0
     document = json.loads(command.stdout)
     assert command.stdout.count("\n") == 1
