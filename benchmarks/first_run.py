@@ -11,7 +11,8 @@ new empty folder (numba then neither reads nor writes the checkout's own cache).
   its compile line appeared, how long compiling took (its own "kernels compiled in" line), the
   whole run; then the same sweep again, which must print no compile line.
 
-The numbers depend on the machine and its load; the README quotes them with the conditions.
+The numbers depend on the machine and its load; the README and docs/getting-started.md quote
+them with the conditions.
 """
 
 from __future__ import annotations

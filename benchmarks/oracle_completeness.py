@@ -1,4 +1,4 @@
-"""Does the oracle complete every world whose ground truth admits a path? (README table)
+"""Does the oracle complete every world whose ground truth admits a path? (docs/studies/paper.md)
 
 Run: python benchmarks/oracle_completeness.py [--objects 15,30,60,90,120,180,240] [--seeds 40]
 

@@ -1,4 +1,4 @@
-"""The numbers the README quotes from the committed default sweep (results/reference/paper).
+"""The numbers docs/studies/paper.md quotes from the default sweep (results/reference/paper).
 
 Run: python benchmarks/reference_summary.py [FOLDER]
 

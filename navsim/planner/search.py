@@ -11,8 +11,8 @@ out (Dijkstra through blocked cells to the nearest free cell) and plans from the
 knows nothing of the simulator: a grid in (bool, or the occupancy's unsigned counts: nonzero is
 blocked), a ``PlanResult`` or ``None`` out, bounded by a number of expansions, never by time.
 Every plan is searched from scratch: a replan in a kilometre world expands about as many cells
-as its path has, so there is little for an incremental search to save (README, Kilometre
-worlds).
+as its path has, so there is little for an incremental search to save
+(docs/how-to/kilometre-worlds.md).
 """
 
 from __future__ import annotations

@@ -140,7 +140,8 @@ def test_paper_scenario_is_the_papers_setup_with_every_parameter_written_out():
     for section, cls in SECTIONS.items():
         written = set(data[section])
         assert written == {f.name for f in dataclasses.fields(cls)}, section
-    # the written values are the defaults of navsim.config (README: paper values and defaults)
+    # the written values are the defaults of navsim.config (docs/explanations/episode.md: the
+    # paper values and defaults)
     assert spec.scenario == Scenario(name="paper")
 
 
