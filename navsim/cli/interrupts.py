@@ -92,7 +92,14 @@ def resume_command(
 def ignore_interrupts() -> None:
     """Ignore SIGINT from now on in this process (its work done, only its exit is left).
 
-    Outside the main thread, where signal handlers cannot be set, it does nothing.
+    Outside the main thread, where signal handlers cannot be set, it does nothing. A Ctrl-C
+    that lands before the handler is set (the check itself is Python code) is swallowed and the
+    handler set after it: the command's work is done either way.
     """
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    while True:
+        try:
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+            return
+        except KeyboardInterrupt:
+            continue
