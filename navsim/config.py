@@ -51,6 +51,17 @@ def _non_negative(field: str, value: float) -> None:
     _require(0 <= value < math.inf, field, ">= 0 and finite", value)
 
 
+HASH_OMIT_AT_DEFAULT = "hash_omit_at_default"
+"""Field metadata key: a field added after results were first stored, whose default reproduces
+the behaviour from before it existed. At that default the scenario's content hash leaves it
+out, so stores of the same simulation stay valid (``navsim.study.scenario.ScenarioFile``)."""
+
+
+def _opt_in(default: object) -> object:
+    """A field whose default is the earlier behaviour (see ``HASH_OMIT_AT_DEFAULT``)."""
+    return field(default=default, metadata={HASH_OMIT_AT_DEFAULT: True})
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     """The flight volume, the mission and the object population."""
@@ -61,8 +72,15 @@ class WorldConfig:
     goal_radius_m: float = 2.0  # default
     radius_range_m: tuple[float, float] = (0.5, 1.5)  # default
     max_redraws: int = 10_000  # default: rejection-sampling budget per object
+    objects_scale: float = _opt_in(1.0)  # default 1: a world of N objects draws N; else
+    # round(N x objects_scale), e.g. 8 for a box twice as large each way at the same density
+
+    def drawn(self, n_objects: int) -> int:
+        """How many objects the world of N = ``n_objects`` holds: round(N x objects_scale)."""
+        return n_objects if self.objects_scale == 1.0 else round(n_objects * self.objects_scale)
 
     def __post_init__(self) -> None:
+        _positive("world.objects_scale", self.objects_scale)
         size = self.size_m
         _require(
             len(size) == 3 and all(0 < s < math.inf for s in size),
@@ -156,17 +174,6 @@ class DroneConfig:
                 f"drone.integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
             )
         _ = self.substeps
-
-
-HASH_OMIT_AT_DEFAULT = "hash_omit_at_default"
-"""Field metadata key: a field added after results were first stored, whose default reproduces
-the behaviour from before it existed. At that default the scenario's content hash leaves it
-out, so stores of the same simulation stay valid (``navsim.study.scenario.ScenarioFile``)."""
-
-
-def _opt_in(default: object) -> object:
-    """A field whose default is the earlier behaviour (see ``HASH_OMIT_AT_DEFAULT``)."""
-    return field(default=default, metadata={HASH_OMIT_AT_DEFAULT: True})
 
 
 MIN_HEADING_SPEED_MPS = 0.001

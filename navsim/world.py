@@ -75,10 +75,14 @@ def class_counts(n_objects: int) -> tuple[int, int, int]:
 
 
 def scenario_world(scenario: Scenario, n_objects: int, seed: int) -> World:
-    """The world of (scenario, N, seed): ``generate_world`` under the scenario's sections."""
+    """The world of (scenario, N, seed): ``generate_world`` under the scenario's sections.
+
+    It holds ``scenario.world.drawn(N)`` objects: N unless ``world.objects_scale`` is set.
+    """
     return generate_world(
-        scenario.world, scenario.scoring, n_objects, seed, drone_radius_m=scenario.drone.radius_m
-    )
+        scenario.world, scenario.scoring, scenario.world.drawn(n_objects), seed,
+        drone_radius_m=scenario.drone.radius_m,
+    )  # fmt: skip
 
 
 def generate_world(

@@ -56,7 +56,8 @@ def check_work(
     """
     from navsim.world import placement_problem
 
-    for n in sorted(set(objects)):
+    drawn = [scenario.world.drawn(n) for n in objects]  # world.objects_scale: N x scale
+    for n in sorted(set(drawn)):
         problem = placement_problem(scenario.world, scenario.scoring, n,
                                     drone_radius_m=scenario.drone.radius_m)  # fmt: skip
         if problem is not None:
@@ -65,7 +66,7 @@ def check_work(
         return
     from navsim.study.budget import work_problem
 
-    problem = work_problem(scenario, objects, workers=workers)
+    problem = work_problem(scenario, drawn, workers=workers)
     if problem is not None:
         raise UsageError(f"navsim {command}: {problem}")
 

@@ -176,7 +176,7 @@ def sweep_until_halfwidth(
             episodes, manifest = store.episodes(), store.manifest()
         finally:
             store.close()
-        names = [v.name for v in spec.variants] if spec.vary else None
+        names = [v.name for v in spec.variants] if spec.varied else None
         if names is not None:
             episodes = label_variants(episodes, manifest)
         table = halfwidths(

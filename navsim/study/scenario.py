@@ -124,6 +124,8 @@ class ScenarioFile:
         vary_mode: one of ``VARY_MODES``.
         data: the parsed file, from which each variant is rebuilt and validated.
         vary_source: where ``vary`` came from, for messages: ``sweep.vary`` or ``--vary``.
+        together: the ``[[sweep.vary.together]]`` variants: (name or None, (field, value)...)
+            each, a variant that sets all its fields at once.
     """
 
     path: Path
@@ -141,6 +143,12 @@ class ScenarioFile:
     vary_mode: str = "grid"
     data: dict = field(default_factory=dict, compare=False, repr=False)
     vary_source: str = "sweep.vary"
+    together: tuple[tuple[str | None, tuple[tuple[str, object], ...]], ...] = ()
+
+    @property
+    def varied(self) -> bool:
+        """Whether the sweep has variants besides the base (``vary`` or ``together``)."""
+        return bool(self.vary or self.together)
 
     @property
     def content_hash(self) -> str:
@@ -247,7 +255,7 @@ def _parse(path: Path, text: str, data: dict) -> ScenarioFile:
             "sweep.baseline", f"expected one of the agents ({', '.join(agents)}), got {baseline!r}"
         )
     compare_to, pairs = _references(sweep, agents, fail)
-    vary, mode = _vary_table(sweep.get("vary", {}), "sweep.vary", fail)
+    vary, mode, together = _vary_table(sweep.get("vary", {}), "sweep.vary", fail)
     return ScenarioFile(
         path=path,
         text=text,
@@ -261,34 +269,60 @@ def _parse(path: Path, text: str, data: dict) -> ScenarioFile:
         compare_pairs=pairs,
         vary=vary,
         vary_mode=mode,
+        together=together,
         data=data,
     )
 
 
-def _vary_table(
-    table: object, where: str, fail
-) -> tuple[tuple[tuple[str, tuple[object, ...]], ...], str]:
-    """The (dotted field, values) pairs and mode of a ``[sweep.vary]`` table, shape-checked.
+def _vary_table(table: object, where: str, fail) -> tuple[tuple, str, tuple]:
+    """The (dotted field, values) pairs, mode and joint variants of a ``[sweep.vary]`` table.
 
     Keys may be written quoted (``"perception.range_m" = [...]``) or as TOML's nested tables
-    (``perception.range_m = [...]`` unquoted); ``mode`` is one of ``VARY_MODES``. The values
-    themselves are checked when the variants are built (``ScenarioFile.variants``).
+    (``perception.range_m = [...]`` unquoted); ``mode`` is one of ``VARY_MODES``. Each
+    ``[[sweep.vary.together]]`` table is one more variant that sets all its fields at once
+    (one value each, and an optional ``name``), returned as (name or None, (field, value)...).
+    Only the shape is checked here; the values when the variants are built
+    (``ScenarioFile.variants``).
     """
     if not isinstance(table, dict):
         fail(where, 'expected a table of "section.field" = [values]')
     mode = table.get("mode", "grid")
     if mode not in VARY_MODES:
         fail(f"{where}.mode", f"expected one of {', '.join(VARY_MODES)}, got {mode!r}")
+    vary = []
+    for key, values in _dotted(table, ("mode", "together"), where, fail):
+        if not isinstance(values, list) or not values:
+            fail(f"{where}.{key}", f"expected a non-empty list of values, got {values!r}")
+        if any(values.count(v) > 1 for v in values):
+            fail(f"{where}.{key}", f"expected distinct values, got {values!r}")
+        vary.append((key, tuple(values)))
+    entries = table.get("together", [])
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        fail(f"{where}.together", "expected [[sweep.vary.together]] tables")
+    together = []
+    for k, entry in enumerate(entries):
+        here = f"{where}.together[{k}]"
+        name = entry.get("name")
+        if name is not None and (not isinstance(name, str) or name_problem(name) is not None):
+            fail(f"{here}.name", f"a variant's name {name_problem(str(name)) or 'must be text'}")
+        changes = tuple(_dotted(entry, ("name",), here, fail))
+        if not changes:
+            fail(here, "expected at least one section.field = value")
+        together.append((name, changes))
+    return tuple(vary), mode, tuple(together)
+
+
+def _dotted(table: dict, skip: tuple[str, ...], where: str, fail) -> list[tuple[str, object]]:
+    """The table's (section.field, value) pairs, each naming a field of a scenario section."""
     flat: list[tuple[str, object]] = []
     for key, value in table.items():
-        if key == "mode":
+        if key in skip:
             continue
         if isinstance(value, dict) and "." not in key:  # perception.range_m = [...] unquoted
             flat += [(f"{key}.{inner}", v) for inner, v in value.items()]
         else:
             flat.append((key, value))
-    vary = []
-    for key, values in flat:
+    for key, _ in flat:
         section, _, name = key.partition(".")
         known = {f.name for f in fields(SECTIONS[section])} if section in SECTIONS else set()
         if name not in known:
@@ -297,12 +331,7 @@ def _vary_table(
                 "unknown field (expected section.field of a scenario file, e.g. "
                 f"perception.range_m; sections: {', '.join(SECTIONS)})",
             )
-        if not isinstance(values, list) or not values:
-            fail(f"{where}.{key}", f"expected a non-empty list of values, got {values!r}")
-        if any(values.count(v) > 1 for v in values):
-            fail(f"{where}.{key}", f"expected distinct values, got {values!r}")
-        vary.append((key, tuple(values)))
-    return tuple(vary), mode
+    return flat
 
 
 def _content_hash(scenario: Scenario, agents: dict[str, Agent]) -> str:
@@ -316,35 +345,49 @@ def _content_hash(scenario: Scenario, agents: dict[str, Agent]) -> str:
 
 def _variants(spec: ScenarioFile) -> tuple[Variant, ...]:
     keys = [key for key, _ in spec.vary]
+    keys += [k for _, changes in spec.together for k, _ in changes if k not in keys]
+    keys = list(dict.fromkeys(keys))
     base_values = {key: _field_value(spec.scenario, key) for key in keys}
     base = Variant(BASE_VARIANT, (), base_values, spec.scenario, spec.agents, spec.content_hash)
-    if not spec.vary:
+    if not spec.vary and not spec.together:
         return (base,)
-    if spec.vary_mode == "grid":
+    grid = [key for key, _ in spec.vary]
+    if not spec.vary:
+        combos = []
+    elif spec.vary_mode == "grid":
         combos = [
-            tuple(zip(keys, values)) for values in itertools.product(*(v for _, v in spec.vary))
+            tuple(zip(grid, values)) for values in itertools.product(*(v for _, v in spec.vary))
         ]
     else:
         combos = [((key, value),) for key, values in spec.vary for value in values]
+    named = [(None, changes) for changes in combos] + list(spec.together)
     found, seen = [base], {base.content_hash}
-    for changes in combos:
-        variant = _variant(spec, changes, base_values)
+    for given, changes in named:
+        variant = _variant(spec, changes, base_values, name=given)
+        if given is not None and given in {v.name for v in found}:
+            where = "--vary" if spec.vary_source == "--vary" else f"{spec.path}: sweep.vary"
+            raise ScenarioError(f"{where}: together: the name {given!r} is another variant's")
         if variant.content_hash not in seen:
             seen.add(variant.content_hash)
             found.append(variant)
     return tuple(found)
 
 
-def _variant(spec: ScenarioFile, changes, base_values: dict[str, object]) -> Variant:
-    """``spec`` with ``changes`` applied to its file and validated as the file would be."""
+def _variant(
+    spec: ScenarioFile, changes, base_values: dict[str, object], *, name: str | None = None
+) -> Variant:
+    """``spec`` with ``changes`` applied to its file and validated as the file would be.
+
+    Named ``name``, else by what it changes from the base.
+    """
     data = copy.deepcopy(spec.data)
     data.get("sweep", {}).pop("vary", None)
     for key, value in changes:
-        section, _, name = key.partition(".")
+        section, _, field_name = key.partition(".")
         table = data.setdefault(section, {})
         if not isinstance(table, dict):
             break  # the base's own parse refused this already
-        table[name] = value
+        table[field_name] = value
     shown = ", ".join(f"{k} = {_toml_text(v)}" for k, v in changes)
     try:
         parsed = _parse(spec.path, spec.text, data)
@@ -359,7 +402,7 @@ def _variant(spec: ScenarioFile, changes, base_values: dict[str, object]) -> Var
         for key, _ in changes
         if _field_value(parsed.scenario, key) != base_values[key]
     )
-    name = ",".join(f"{key}={_toml_text(value)}" for key, value in applied)
+    name = name or ",".join(f"{key}={_toml_text(value)}" for key, value in applied)
     values = {**base_values, **dict(applied)}
     return Variant(
         name, applied, values, parsed.scenario, agents, _content_hash(parsed.scenario, agents)
@@ -556,7 +599,7 @@ def with_overrides(
             raise ScenarioError(f"--vary: {field.removeprefix('vary.')}: {problem}")
 
         table = {**grid, **dict(vary or [])}
-        checked, mode = _vary_table(
+        checked, mode, _ = _vary_table(
             {**{k: list(v) for k, v in table.items()}, "mode": vary_mode or spec.vary_mode},
             "vary",
             fail,

@@ -315,7 +315,7 @@ def _manifest_extra(
         extra["added_agents"] = json.dumps(spec.added_agents)
     if stages is not None:
         extra["stages"] = stages.name
-    if spec.vary:
+    if spec.varied:
         extra["variants"] = json.dumps(variants_manifest(spec, stages, existing))
     return extra or None
 

@@ -68,6 +68,7 @@ INSIDE = {
         st.floats(0.0, 12.0, exclude_min=True, exclude_max=True), min_size=2, max_size=2
     ).map(sorted),
     "world.max_redraws": st.integers(1, MAX_COUNT),
+    "world.objects_scale": st.floats(0.0, 1e6, exclude_min=True),
     "drone.dt_s": st.integers(1, 5000).map(lambda k: k * 0.02),
     "drone.max_accel_mps2": positive(),
     "drone.max_speed_mps": positive(MAX_SPEED_MPS),
@@ -124,6 +125,7 @@ OUTSIDE = {
     "world.goal_radius_m": (0.0, -1.0),
     "world.radius_range_m": ([0.0, 1.0], [1.5, 0.5], [0.5, 1e4], [0.5, 12.0]),
     "world.max_redraws": (0, -1),
+    "world.objects_scale": (0.0, -2.0),
     "drone.dt_s": (0.0, -0.2),
     "drone.max_accel_mps2": (0.0, -2.5),
     "drone.max_speed_mps": (0.0, -4.0, 3e8, 1e300),

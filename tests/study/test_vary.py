@@ -222,3 +222,47 @@ def test_compare_within_a_variant_and_the_summary_per_variant(tmp_path, capsys):
     assert (row["a_rate"], row["b_rate"]) == pytest.approx((rates["oracle"], rates["binary-t075"]))
     assert row["n_pairs"] == 3
     assert main(["compare", str(out), "--variant", "nope"]) == 2
+
+
+def test_a_together_variant_sets_its_fields_at_once_and_scales_the_objects(tmp_path):
+    """[[sweep.vary.together]]: one variant, every field changed, hashed as the hand-written
+    file; world.objects_scale draws round(N x scale) objects while the record keeps N."""
+    path = _vary_file(
+        tmp_path,
+        '"perception.range_m" = [20.0]\n'
+        "[[sweep.vary.together]]\n"
+        'name = "twice-as-large"\n'
+        '"world.size_m" = [160.0, 160.0, 48.0]\n'
+        '"world.start_m" = [42.0, 80.0, 24.0]\n'
+        '"world.goal_m" = [118.0, 80.0, 24.0]\n'
+        '"world.objects_scale" = 8.0\n',
+    )
+    variants = load_scenario(path).variants
+    assert [v.name for v in variants] == [BASE_VARIANT, "perception.range_m=20.0", "twice-as-large"]
+    large = variants[2]
+    by_hand = tmp_path / "large.toml"
+    by_hand.write_text(
+        SMALL.read_text()
+        + "\n[world]\nsize_m = [160.0, 160.0, 48.0]\nstart_m = [42.0, 80.0, 24.0]\n"
+        "goal_m = [118.0, 80.0, 24.0]\nobjects_scale = 8.0\n"
+    )
+    assert large.content_hash == load_scenario(by_hand).content_hash
+    from navsim.world import scenario_world
+
+    assert scenario_world(large.scenario, 15, 0).n_objects == 120
+    assert scenario_world(variants[0].scenario, 15, 0).n_objects == 15
+    out = tmp_path / "out"
+    spec = with_overrides(load_scenario(path), agents=["oracle"], objects=[3], seeds=1)
+    assert run_sweep(spec, out, jobs=1, progress=False).errors == 0
+    table = read_sweep(out).all_episodes.set_index("variant")
+    assert table.loc["twice-as-large", "n_objects"] == 3  # N as the sweep names it
+    assert table.loc["twice-as-large", "world.objects_scale"] == 8.0
+    assert table.loc[BASE_VARIANT, "world.objects_scale"] == 1.0
+
+
+def test_a_together_name_must_be_new(tmp_path):
+    path = _vary_file(
+        tmp_path, '[[sweep.vary.together]]\nname = "base"\n"perception.range_m" = 20.0\n'
+    )
+    with pytest.raises(ScenarioError, match="the name 'base' is another variant's"):
+        load_scenario(path)
