@@ -95,39 +95,15 @@ def add_parser(subparsers) -> None:
     build.add_argument(
         "--predicted-column", default="predicted", help="rule (a): labels (default: predicted)"
     )
-    rule = build.add_mutually_exclusive_group()
-    rule.add_argument(
-        "--novelty-recall", type=_recall, metavar="R", help="rule (b): ood recall to reach"
-    )
-    rule.add_argument(
-        "--threshold",
-        type=_objectness,
-        metavar="T",
-        help="rule (c): objectness threshold in [0, 1]",
-    )
-    build.add_argument(
-        "--score-columns",
-        nargs=3,
-        default=("score_id", "score_ood", "score_bg"),
-        metavar=("ID", "OOD", "BG"),
-        help="rule (b): score columns (default: score_id score_ood score_bg)",
-    )
-    build.add_argument(
-        "--objectness-column", default="objectness", help="rule (c): (default: objectness)"
-    )
+    _add_rules(
+        build, "column", score_help="rule (b): score columns (default: score_id score_ood "
+        "score_bg)", objectness="objectness", objectness_help="rule (c): (default: objectness)",
+    )  # fmt: skip
     _add_estimate_options(build)
-    build.add_argument(
-        "--range-column",
-        metavar="COLUMN",
-        help="distance of each row's object in metres: also write range-binned rows (and "
-        "detection probabilities) over --range-bins",
-    )
-    build.add_argument(
-        "--range-bins",
-        type=_edges,
-        metavar="E0,E1,...",
-        help="range-bin edges in metres from 0, e.g. 0,10,20,30 (with --range-column)",
-    )
+    _add_range(
+        build, "column", "distance of each row's object in metres: also write range-binned "
+        "rows (and detection probabilities) over --range-bins",
+    )  # fmt: skip
     build.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     build.set_defaults(handler=_from_detections)
     _add_from_coco(actions)
@@ -252,6 +228,34 @@ def _add_from_coco(actions) -> None:
         metavar="CAT|ID",
         help="rule (a): the detector's own background output, predicts bg",
     )
+    _add_rules(
+        build, "field", score_help="rule (b): detection fields (default: score_id score_ood "
+        "score_bg)", objectness="score", objectness_help="rule (c): detection field (default: "
+        "score)", objectness_metavar="FIELD",
+    )  # fmt: skip
+    _add_estimate_options(build, " of the images")
+    _add_range(
+        build, "field", "distance in metres: of a matched or missed object in its annotation, "
+        "of a bg detection in its record; also write range-binned rows over --range-bins",
+    )  # fmt: skip
+    build.add_argument("--force", action="store_true", help="overwrite an existing --out file")
+    build.set_defaults(handler=_from_coco)
+
+
+def _add_rules(
+    build: argparse.ArgumentParser,
+    kind: str,
+    *,
+    score_help: str,
+    objectness: str,
+    objectness_help: str,
+    objectness_metavar: str | None = None,
+) -> None:
+    """Rules (b) and (c) of from-detections and from-coco, and the ``kind`` they read from.
+
+    ``kind`` is ``column`` (a table's) or ``field`` (a detection record's):
+    ``--score-{kind}s`` and ``--objectness-{kind}``.
+    """
     rule = build.add_mutually_exclusive_group()
     rule.add_argument(
         "--novelty-recall", type=_recall, metavar="R", help="rule (b): ood recall to reach"
@@ -263,33 +267,25 @@ def _add_from_coco(actions) -> None:
         help="rule (c): objectness threshold in [0, 1]",
     )
     build.add_argument(
-        "--score-fields",
+        f"--score-{kind}s",
         nargs=3,
         default=("score_id", "score_ood", "score_bg"),
         metavar=("ID", "OOD", "BG"),
-        help="rule (b): detection fields (default: score_id score_ood score_bg)",
+        help=score_help,
     )
-    build.add_argument(
-        "--objectness-field",
-        default="score",
-        metavar="FIELD",
-        help="rule (c): detection field (default: score)",
-    )
-    _add_estimate_options(build, " of the images")
-    build.add_argument(
-        "--range-field",
-        metavar="FIELD",
-        help="distance in metres: of a matched or missed object in its annotation, of a bg "
-        "detection in its record; also write range-binned rows over --range-bins",
-    )
+    shown = {} if objectness_metavar is None else {"metavar": objectness_metavar}
+    build.add_argument(f"--objectness-{kind}", default=objectness, help=objectness_help, **shown)
+
+
+def _add_range(build: argparse.ArgumentParser, kind: str, what: str) -> None:
+    """``--range-{kind}`` (``what`` it holds) and ``--range-bins``."""
+    build.add_argument(f"--range-{kind}", metavar=kind.upper(), help=what)
     build.add_argument(
         "--range-bins",
         type=_edges,
         metavar="E0,E1,...",
-        help="range-bin edges in metres from 0, e.g. 0,10,20,30 (with --range-field)",
+        help=f"range-bin edges in metres from 0, e.g. 0,10,20,30 (with --range-{kind})",
     )
-    build.add_argument("--force", action="store_true", help="overwrite an existing --out file")
-    build.set_defaults(handler=_from_coco)
 
 
 MAX_BOOTSTRAP = 100_000

@@ -378,16 +378,18 @@ def write_comparison_csv(folder: str | Path, table: pd.DataFrame) -> Path:
     return path
 
 
+def json_value(value: object) -> object:
+    """A table cell as JSON takes it: numpy numbers as Python's, NaN as None."""
+    if isinstance(value, float | np.floating):
+        return None if math.isnan(value) else float(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
 def json_rows(table: pd.DataFrame) -> list[dict]:
     """The table as one plain dict per row (intervals as [lo, hi], NaN as None), for --json."""
-
-    def plain(value: object) -> object:
-        if isinstance(value, float | np.floating):
-            return None if math.isnan(value) else float(value)
-        if isinstance(value, np.integer):
-            return int(value)
-        return value
-
+    plain = json_value
     out = []
     for record in table.to_dict("records"):
         row = {key: plain(record[key]) for key in ("n_objects", "agent_a", "agent_b", "metric")}

@@ -52,6 +52,7 @@ from navsim.study.compare import (
     compare,
     format_p,
     holm,
+    json_value,
 )
 from navsim.study.report import CONFIDENCE
 
@@ -293,14 +294,7 @@ def json_rows(table: pd.DataFrame) -> list[dict]:
     Each row holds ``JSON_KEYS`` first (the interval as ``diff_ci95`` = [lo, hi]), then the
     discordant counts, ``tau_agents``, the interval method and the test.
     """
-
-    def plain(value: object) -> object:
-        if isinstance(value, float | np.floating):
-            return None if math.isnan(value) else float(value)
-        if isinstance(value, np.integer):
-            return int(value)
-        return value
-
+    plain = json_value
     out = []
     for record in table.to_dict("records"):
         row = {key: plain(record[key]) for key in JSON_KEYS if key != "diff_ci95"}
