@@ -546,18 +546,22 @@ def _validate(args: argparse.Namespace) -> int:
     return EXIT_USAGE if failed else 0
 
 
+def _chosen_rule(args: argparse.Namespace, scores, objectness: str, predicted: str):
+    """Rule (b) with --novelty-recall, (c) with --threshold, else (a): where each reads."""
+    if args.novelty_recall is not None:
+        return NoveltyRecall(args.novelty_recall, tuple(scores))
+    if args.threshold is not None:
+        return ObjectnessThreshold(args.threshold, objectness)
+    return PredictedLabels(predicted)
+
+
 def _from_detections(args: argparse.Namespace) -> int:
     out = Path(args.out)
     name = args.name or out.stem
     prefix = "navsim perception from-detections"
     _checked_out(args.out, name, args.force, prefix)
     _check_estimate_options(args, prefix, "--range-column", args.range_column)
-    if args.novelty_recall is not None:
-        rule = NoveltyRecall(args.novelty_recall, tuple(args.score_columns))
-    elif args.threshold is not None:
-        rule = ObjectnessThreshold(args.threshold, args.objectness_column)
-    else:
-        rule = PredictedLabels(args.predicted_column)
+    rule = _chosen_rule(args, args.score_columns, args.objectness_column, args.predicted_column)
     try:
         table = read_detections(
             args.table,
@@ -664,12 +668,7 @@ def _from_coco(args: argparse.Namespace) -> int:
     prefix = "navsim perception from-coco"
     _checked_out(args.out, name, args.force, prefix)
     _check_estimate_options(args, prefix, "--range-field", args.range_field)
-    if args.novelty_recall is not None:
-        rule = NoveltyRecall(args.novelty_recall, tuple(args.score_fields))
-    elif args.threshold is not None:
-        rule = ObjectnessThreshold(args.threshold, args.objectness_field)
-    else:
-        rule = PredictedLabels("category_id")
+    rule = _chosen_rule(args, args.score_fields, args.objectness_field, "category_id")
     for option, value in (
         ("--unknown-category", args.unknown_category),
         ("--background-category", args.background_category),
