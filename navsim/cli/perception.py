@@ -555,6 +555,21 @@ def _chosen_rule(args: argparse.Namespace, scores, objectness: str, predicted: s
     return PredictedLabels(predicted)
 
 
+def _estimate_notes(result, interval: str, range_source: str | None) -> list[str]:
+    """The model file's header lines on its intervals, range bins and detection, as present."""
+    notes = []
+    if result.intervals is not None:
+        notes.append(f"[interval95] holds, per entry, the bootstrap 95% interval {interval}.")
+    if result.range_counts is not None:
+        notes.append(
+            f"[counts_by_range] bins the same detections by {range_source} (metres); "
+            "the sampler draws from [rows_by_range]."
+        )
+    if result.detection is not None:
+        notes.append("[detection] is detected / (detected + missed) per true class and bin.")
+    return notes
+
+
 def _from_detections(args: argparse.Namespace) -> int:
     out = Path(args.out)
     name = args.name or out.stem
@@ -592,17 +607,7 @@ def _from_detections(args: argparse.Namespace) -> int:
         f"({detected} detections{missed}).",
         "[counts] is the estimate; [rows] repeats counts / row total for reading.",
     ]
-    if result.intervals is not None:
-        header.append(
-            "[interval95] holds, per entry, the bootstrap 95% interval of the probability."
-        )
-    if result.range_counts is not None:
-        header.append(
-            f"[counts_by_range] bins the same detections by {args.range_column} (metres); "
-            "the sampler draws from [rows_by_range]."
-        )
-    if result.detection is not None:
-        header.append("[detection] is detected / (detected + missed) per true class and bin.")
+    header += _estimate_notes(result, "of the probability", args.range_column)
     text = format_model_file(
         model,
         provenance=provenance_table(result, args.table),
@@ -708,17 +713,7 @@ def _from_coco(args: argparse.Namespace) -> int:
         "[counts] is the estimate; [rows] repeats counts / row total for reading; the",
         "provenance's rule says how detections were matched and labelled, its note the command.",
     ]
-    if result.intervals is not None:
-        header.append(
-            "[interval95] holds, per entry, the bootstrap 95% interval (images resampled)."
-        )
-    if result.range_counts is not None:
-        header.append(
-            f"[counts_by_range] bins the same detections by {args.range_field} (metres); "
-            "the sampler draws from [rows_by_range]."
-        )
-    if result.detection is not None:
-        header.append("[detection] is detected / (detected + missed) per true class and bin.")
+    header += _estimate_notes(result, "(images resampled)", args.range_field)
     text = format_model_file(
         model,
         provenance=coco_provenance(result, coco, _coco_command(args)),

@@ -25,7 +25,7 @@ from pathlib import Path
 import pandas as pd
 from matplotlib.figure import Figure
 
-from navsim.figures.sweep import PLANE_RANGE, PNG_DPI, UPPER_BOUND, plot_variants, sweep_figures
+from navsim.figures.sweep import PLANE_RANGE, PNG_DPI, data_figures
 from navsim.study.compare import FAMILY_ALPHA, families, format_p, sweep_data_comparisons
 from navsim.study.results import SweepData, read_sweep
 
@@ -360,17 +360,7 @@ def build_html_report(
     summary = data.summary
     if agents is not None and not summary.empty:
         summary = summary[summary["agent"].isin(agents)]
-    figures = sweep_figures(
-        data.summary,
-        agents=agents,
-        labels=data.labels,
-        objects_range=objects_range,
-        upper_bound=UPPER_BOUND,
-    )
-    if len(data.variants) > 1 and not data.variant_summary.empty:
-        figures["variants"] = plot_variants(
-            data.variant_summary, agents=agents, labels=data.labels, upper_bound=UPPER_BOUND
-        )
+    figures = data_figures(data, agents=agents, objects_range=objects_range)
     if comparisons is None:
         comparisons = sweep_data_comparisons(data)
     if agents is not None and not comparisons.empty:

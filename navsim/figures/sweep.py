@@ -1109,6 +1109,31 @@ def sweep_figures(
     }
 
 
+def data_figures(
+    data: SweepData,
+    *,
+    agents: Sequence[str] | None = None,
+    objects_range: tuple[int, int] = PLANE_RANGE,
+) -> dict[str, Figure]:
+    """Every figure of a read sweep, as the figures folder and report.html show them.
+
+    ``sweep_figures`` of its base scenario, and ``variants`` where it has ``[sweep.vary]``
+    variants.
+    """
+    figures = sweep_figures(
+        data.summary,
+        agents=agents,
+        labels=data.labels,
+        objects_range=objects_range,
+        upper_bound=UPPER_BOUND,
+    )
+    if len(data.variants) > 1 and not data.variant_summary.empty:
+        figures["variants"] = plot_variants(
+            data.variant_summary, agents=agents, labels=data.labels, upper_bound=UPPER_BOUND
+        )
+    return figures
+
+
 def save_figure(
     fig: Figure, stem: str | Path, *, formats: Sequence[str] = ("png", "svg")
 ) -> list[Path]:
@@ -1176,18 +1201,8 @@ def write_sweep_figures(
     """
     data = read_sweep(out_folder) if data is None else data
     target = Path(out_dir) if out_dir is not None else Path(out_folder) / FIGURES_DIR
-    figures = sweep_figures(
-        data.summary,
-        agents=agents,
-        labels=data.labels,
-        objects_range=objects_range,
-        upper_bound=UPPER_BOUND,
-    )
+    figures = data_figures(data, agents=agents, objects_range=objects_range)
     written = []
-    if len(data.variants) > 1 and not data.variant_summary.empty:
-        figures["variants"] = plot_variants(
-            data.variant_summary, agents=agents, labels=data.labels, upper_bound=UPPER_BOUND
-        )
     for name, fig in figures.items():
         written += save_figure(fig, target / name)
     return written

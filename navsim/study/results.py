@@ -15,7 +15,7 @@ import pandas as pd
 
 from navsim.study.report import summarize
 from navsim.study.scenario import BASE_VARIANT
-from navsim.study.store import ResultStore
+from navsim.study.store import ResultStore, manifest_variants
 
 
 @dataclass
@@ -99,22 +99,22 @@ def read_sweep(out_folder: str | Path) -> SweepData:
     if agents is not None and len(episodes):
         stored = set(episodes["agent"])
         agents = [a for a in agents if a in stored] + sorted(stored - set(agents))
-    variants = _variants(manifest)
+    variants = manifest_variants(manifest)
     if not variants:
         summary = summarize(episodes, agents=agents or None, baseline=baseline)
         return SweepData(episodes, summary, manifest, agents, baseline, model_labels(episodes))
     every = label_variants(episodes, manifest)
     names = list(dict.fromkeys(v["name"] for v in variants.values()))
     per_variant = []
+    leading = list(every.columns[: _leading(every)])  # variant, then the varied fields
     for name in names:
         rows = every[every["variant"] == name]
         table = summarize(rows, agents=agents or None, baseline=baseline)
         if len(table):
-            keys = rows[[c for c in every.columns[: _leading(every)]]].iloc[:1]
-            for column in reversed(keys.columns):
-                table.insert(0, column, keys[column].iloc[0])
+            for column in reversed(leading):
+                table.insert(0, column, rows[column].iloc[0])
         per_variant.append(table)
-    base = every[every["variant"] == BASE_VARIANT].drop(columns=every.columns[: _leading(every)])
+    base = every[every["variant"] == BASE_VARIANT].drop(columns=leading)
     base = base.reset_index(drop=True)
     summary = summarize(base, agents=agents or None, baseline=baseline)
     return SweepData(
@@ -123,24 +123,12 @@ def read_sweep(out_folder: str | Path) -> SweepData:
     )  # fmt: skip
 
 
-def _variants(manifest: dict[str, str]) -> dict[str, dict]:
-    """The manifest's variants (row hash -> name and values), base first; {} without any."""
-    try:
-        found = json.loads(manifest.get("variants") or "{}")
-    except json.JSONDecodeError:
-        return {}
-    if not isinstance(found, dict) or not found:
-        return {}
-    own = manifest.get("scenario_hash")
-    return dict(sorted(found.items(), key=lambda item: item[0] != own))
-
-
 def label_variants(episodes: pd.DataFrame, manifest: dict[str, str]) -> pd.DataFrame:
     """``episodes`` with a leading ``variant`` column and one column per varied field.
 
     Rows are ordered by variant (base first, then in the manifest's order), then as given.
     """
-    variants = _variants(manifest)
+    variants = manifest_variants(manifest)
     if not variants:
         return episodes
     fields = list(dict.fromkeys(k for v in variants.values() for k in v.get("values", {})))

@@ -32,6 +32,7 @@ import tomllib
 import types
 import typing
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass, replace
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
@@ -160,12 +161,15 @@ class ScenarioFile:
         """
         return _content_hash(self.scenario, self.agents)
 
-    @property
+    @cached_property
     def variants(self) -> tuple[Variant, ...]:
         """The base scenario, then every variant of ``vary`` that differs from all before it.
 
         A combination whose content hash equals the base's (it sets the base's own values)
         or an earlier variant's is that one and is not listed again.
+
+        Built once per ``ScenarioFile`` (each variant re-reads the file's data and models);
+        ``with_overrides`` makes a new one.
 
         Raises:
             ScenarioError: a value the scenario file would refuse, naming the key and value.

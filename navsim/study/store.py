@@ -209,15 +209,26 @@ def _manifest(db: sqlite3.Connection, path: Path) -> dict[str, str] | None:
     return dict(db.execute("SELECT key, value FROM manifest").fetchall())
 
 
+def manifest_variants(manifest: dict[str, str]) -> dict[str, dict]:
+    """The manifest's ``variants`` entry (row hash -> {"name", "values"}), the base's first.
+
+    Empty for a sweep without variants, or an entry that does not parse.
+    """
+    try:
+        found = json.loads(manifest.get("variants") or "{}")
+    except json.JSONDecodeError:
+        return {}
+    if not isinstance(found, dict):
+        return {}
+    own = manifest.get("scenario_hash")
+    return dict(sorted(found.items(), key=lambda item: item[0] != own))
+
+
 def stored_hashes(manifest: dict[str, str]) -> list[str]:
     """The scenario hashes a store's rows may hold: its scenario's, then its variants'."""
     own = manifest.get("scenario_hash")
-    try:
-        variants = json.loads(manifest.get("variants") or "{}")
-    except json.JSONDecodeError:
-        variants = {}
     found = [own] if own is not None else []
-    return found + [h for h in (variants if isinstance(variants, dict) else {}) if h != own]
+    return found + [h for h in manifest_variants(manifest) if h != own]
 
 
 def _check_rows(db: sqlite3.Connection, path: Path, manifest: dict[str, str]) -> None:
