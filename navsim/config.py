@@ -3,18 +3,23 @@
 Every number here is either a value of the source paper ("paper") or a default the paper leaves
 open ("default"); the field comments say which. All lengths are metres, times seconds.
 
-Every field has a domain, checked where the dataclass is built: each section's ``__post_init__``
-checks its own fields (every number finite), ``Scenario.__post_init__`` the relations between
-sections (the drone fits in the volume, a planner cell does too, the time limit holds a control
-step). A value outside raises a one-line ValueError that starts with the ``section.field`` it
-concerns, e.g. ``drone.dt_s must be positive and finite, got inf``.
+Every field has a domain, checked where the dataclass is built. A field's own range is declared
+once, as a ``navsim.schema.Domain`` in its metadata: the section's ``__post_init__`` checks it and
+the scenario file's JSON Schema states it (``navsim.study.scenario.scenario_schema``). Relations
+between fields stay code: in the section's ``__post_init__`` (start and goal inside the volume),
+and in ``Scenario.__post_init__`` between sections (the drone fits in the volume, a planner cell
+does too, the time limit holds a control step). A value outside raises a one-line ValueError that
+starts with the ``section.field`` it concerns, e.g. ``drone.dt_s must be positive and finite,
+got inf``.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+
+from navsim.schema import DOMAIN, FINITE, NON_NEGATIVE, POSITIVE, PROBABILITY, Domain, choice
 
 TRUE_CLASSES: tuple[str, ...] = ("id", "ood", "bg")
 """The simulator's ground-truth classes, in the row order of every confusion matrix."""
@@ -31,6 +36,9 @@ per step (the default sweep takes 59 s instead of 50 s, an N = 60 episode 35 ms 
 MAX_COUNT = 2**63 - 1
 """Largest draw or expansion budget: the compiled loops count in 64-bit integers."""
 
+REDRAWS = Domain(f"an integer from 1 to {MAX_COUNT}", low=1, high=MAX_COUNT)
+EXPANSIONS = Domain(f"an integer from 0 to {MAX_COUNT}", low=0, high=MAX_COUNT)
+
 
 def _require(ok: bool, field: str, domain: str, value: object) -> None:
     """Refuse a value outside its field's domain in one line: ``FIELD must be DOMAIN, got V``.
@@ -41,14 +49,23 @@ def _require(ok: bool, field: str, domain: str, value: object) -> None:
         raise ValueError(f"{field} must be {domain}, got {value}")
 
 
-def _positive(field: str, value: float) -> None:
-    """The domain (0, inf): a length, time or speed that must be there and be finite."""
-    _require(0 < value < math.inf, field, "positive and finite", value)
-
-
-def _non_negative(field: str, value: float) -> None:
-    """The domain [0, inf): a margin or standoff that may be zero."""
-    _require(0 <= value < math.inf, field, ">= 0 and finite", value)
+def _check_domains(config: object, section: str) -> None:
+    """Refuse a field of ``config`` outside its declared ``Domain`` (each entry of a tuple)."""
+    for f in fields(config):
+        domain = f.metadata.get(DOMAIN)
+        if domain is None:
+            continue
+        value = getattr(config, f.name)
+        if isinstance(value, tuple):
+            _require(
+                all(domain.contains(x) for x in value),
+                f"{section}.{f.name}",
+                f"a list of numbers, each {domain.words}",
+                list(value),
+            )
+        else:
+            shown = repr(value) if domain.choices is not None else value
+            _require(domain.contains(value), f"{section}.{f.name}", domain.words, shown)
 
 
 HASH_OMIT_AT_DEFAULT = "hash_omit_at_default"
@@ -57,22 +74,30 @@ the behaviour from before it existed. At that default the scenario's content has
 out, so stores of the same simulation stay valid (``navsim.study.scenario.ScenarioFile``)."""
 
 
-def _opt_in(default: object) -> object:
+def _field(default: object, domain: Domain | None = None, *, opt_in: bool = False) -> object:
+    """A field with its domain (None: its type alone), opt-in (see ``HASH_OMIT_AT_DEFAULT``)."""
+    metadata: dict = {} if domain is None else {DOMAIN: domain}
+    if opt_in:
+        metadata[HASH_OMIT_AT_DEFAULT] = True
+    return field(default=default, metadata=metadata)
+
+
+def _opt_in(default: object, domain: Domain | None = None) -> object:
     """A field whose default is the earlier behaviour (see ``HASH_OMIT_AT_DEFAULT``)."""
-    return field(default=default, metadata={HASH_OMIT_AT_DEFAULT: True})
+    return _field(default, domain, opt_in=True)
 
 
 @dataclass(frozen=True)
 class WorldConfig:
     """The flight volume, the mission and the object population."""
 
-    size_m: tuple[float, float, float] = (80.0, 80.0, 24.0)  # paper
-    start_m: tuple[float, float, float] = (2.0, 40.0, 12.0)  # default
-    goal_m: tuple[float, float, float] = (78.0, 40.0, 12.0)  # default
-    goal_radius_m: float = 2.0  # default
-    radius_range_m: tuple[float, float] = (0.5, 1.5)  # default
-    max_redraws: int = 10_000  # default: rejection-sampling budget per object
-    objects_scale: float = _opt_in(1.0)  # default 1: a world of N objects draws N; else
+    size_m: tuple[float, float, float] = _field((80.0, 80.0, 24.0), POSITIVE)  # paper
+    start_m: tuple[float, float, float] = _field((2.0, 40.0, 12.0), FINITE)  # default
+    goal_m: tuple[float, float, float] = _field((78.0, 40.0, 12.0), FINITE)  # default
+    goal_radius_m: float = _field(2.0, POSITIVE)  # default
+    radius_range_m: tuple[float, float] = _field((0.5, 1.5), POSITIVE)  # default
+    max_redraws: int = _field(10_000, REDRAWS)  # default: rejection-sampling budget per object
+    objects_scale: float = _opt_in(1.0, POSITIVE)  # default 1: a world of N objects draws N; else
     # round(N x objects_scale), e.g. 8 for a box twice as large each way at the same density
 
     def drawn(self, n_objects: int) -> int:
@@ -80,24 +105,12 @@ class WorldConfig:
         return n_objects if self.objects_scale == 1.0 else round(n_objects * self.objects_scale)
 
     def __post_init__(self) -> None:
-        _positive("world.objects_scale", self.objects_scale)
+        _check_domains(self, "world")
         size = self.size_m
-        _require(
-            len(size) == 3 and all(0 < s < math.inf for s in size),
-            "world.size_m",
-            "three positive finite lengths",
-            list(size),
-        )
-        _positive("world.goal_radius_m", self.goal_radius_m)
-        _require(
-            1 <= self.max_redraws <= MAX_COUNT,
-            "world.max_redraws",
-            f"an integer from 1 to {MAX_COUNT}",
-            self.max_redraws,
-        )
+        _require(len(size) == 3, "world.size_m", "three positive finite lengths", list(size))
         lo, hi = self.radius_range_m
         _require(
-            0 < lo <= hi < math.inf,
+            lo <= hi,
             "world.radius_range_m",
             "finite radii that satisfy 0 < lo <= hi",
             [lo, hi],
@@ -130,17 +143,29 @@ MIN_DRONE_RADIUS_M = 0.001
 """Smallest drone: MuJoCo refuses a body whose inertia (2/5 m r^2, 1 kg) is below its mjMINVAL
 (1e-15), which a sphere under about 5e-8 m would be; 1 mm keeps well clear of that."""
 
+SPEED = Domain(
+    f"positive and at most the speed of light, {MAX_SPEED_MPS:,.0f} m/s",
+    low=0.0,
+    low_open=True,
+    high=MAX_SPEED_MPS,
+)
+DRONE_RADIUS = Domain(
+    f"at least {MIN_DRONE_RADIUS_M} m and finite (MuJoCo refuses a body of too little inertia)",
+    low=MIN_DRONE_RADIUS_M,
+)
+
 
 @dataclass(frozen=True)
 class DroneConfig:
     """Double-integrator limits and their MuJoCo realization."""
 
-    dt_s: float = 0.2  # paper: control step, acceleration held over it
-    max_accel_mps2: float = 2.5  # paper
-    max_speed_mps: float = 4.0  # paper
-    radius_m: float = 0.25  # default: collision sphere
-    physics_timestep_s: float = 0.02  # default: must divide dt_s
-    integrator: str = "euler"  # default: MuJoCo's semi-implicit Euler, or "rk4" (exact)
+    dt_s: float = _field(0.2, POSITIVE)  # paper: control step, acceleration held over it
+    max_accel_mps2: float = _field(2.5, POSITIVE)  # paper
+    max_speed_mps: float = _field(4.0, SPEED)  # paper
+    radius_m: float = _field(0.25, DRONE_RADIUS)  # default: collision sphere
+    physics_timestep_s: float = _field(0.02, POSITIVE)  # default: must divide dt_s
+    integrator: str = _field("euler", choice(INTEGRATORS))  # default: MuJoCo's semi-implicit
+    # Euler, or "rk4" (exact)
 
     @property
     def substeps(self) -> int:
@@ -155,24 +180,7 @@ class DroneConfig:
         return n
 
     def __post_init__(self) -> None:
-        for name in ("dt_s", "max_accel_mps2", "max_speed_mps", "radius_m", "physics_timestep_s"):
-            _positive(f"drone.{name}", getattr(self, name))
-        _require(
-            self.max_speed_mps <= MAX_SPEED_MPS,
-            "drone.max_speed_mps",
-            f"at most the speed of light, {MAX_SPEED_MPS:,.0f} m/s",
-            self.max_speed_mps,
-        )
-        _require(
-            self.radius_m >= MIN_DRONE_RADIUS_M,
-            "drone.radius_m",
-            f"at least {MIN_DRONE_RADIUS_M} m (MuJoCo refuses a body of too little inertia)",
-            self.radius_m,
-        )
-        if self.integrator not in INTEGRATORS:
-            raise ValueError(
-                f"drone.integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
-            )
+        _check_domains(self, "drone")
         _ = self.substeps
 
 
@@ -183,6 +191,10 @@ drone at rest (the episode fast-forwards it) must not turn its sensor."""
 
 RANGE_TO = ("centre", "surface")
 """Where ``perception.range_m`` is measured to: an object's centre (default) or its surface."""
+
+REDRAW_ANGLE = Domain("an angle in (0, 180] degrees", low=0.0, low_open=True, high=180.0)
+FOV = Domain("a full cone angle in (0, 360] degrees", low=0.0, low_open=True, high=360.0)
+HEADING_SPEED = Domain(f"a finite speed >= {MIN_HEADING_SPEED_MPS} m/s", low=MIN_HEADING_SPEED_MPS)
 
 
 @dataclass(frozen=True)
@@ -195,80 +207,47 @@ class PerceptionConfig:
     detection probabilities and range-binned matrices belong to the perception model file.
     """
 
-    range_m: float = 30.0  # paper, measured centre to centre (default)
-    redraw_distance_m: float = 5.0  # paper
-    redraw_angle_deg: float = 25.0  # paper
+    range_m: float = _field(30.0, POSITIVE)  # paper, measured centre to centre (default)
+    redraw_distance_m: float = _field(5.0, POSITIVE)  # paper
+    redraw_angle_deg: float = _field(25.0, REDRAW_ANGLE)  # paper
     remember_out_of_range: bool = True  # default: a label outlives the object leaving range
-    fov_deg: float = _opt_in(360.0)  # paper: omnidirectional; full cone angle about the heading
+    fov_deg: float = _opt_in(360.0, FOV)  # paper: omnidirectional; full cone about the heading
     occlusion: bool = _opt_in(False)  # paper: none; true: id/ood spheres block the line of sight
-    redraw_keep_probability: float = _opt_in(0.0)  # paper: 0, every redraw is independent
-    heading_min_speed_mps: float = _opt_in(0.1)  # default: below it the heading is held
-    range_to: str = _opt_in("centre")  # default: range_m to the object's centre; "surface":
-    # to its surface (an object is in range while its nearest point is), range bins unchanged
+    redraw_keep_probability: float = _opt_in(0.0, PROBABILITY)  # paper: 0, redraws independent
+    heading_min_speed_mps: float = _opt_in(0.1, HEADING_SPEED)  # default: below it the heading
+    # is held
+    range_to: str = _opt_in("centre", choice(RANGE_TO))  # default: range_m to the object's
+    # centre; "surface": to its surface (an object is in range while its nearest point is),
+    # range bins unchanged
 
     def __post_init__(self) -> None:
-        _positive("perception.range_m", self.range_m)
-        if self.range_to not in RANGE_TO:
-            raise ValueError(
-                f"perception.range_to must be one of {', '.join(RANGE_TO)}, got {self.range_to!r}"
-            )
-        _positive("perception.redraw_distance_m", self.redraw_distance_m)
-        if not 0 < self.redraw_angle_deg <= 180:
-            raise ValueError(
-                f"perception.redraw_angle_deg must be in (0, 180], got {self.redraw_angle_deg}"
-            )
-        if not 0 < self.fov_deg <= 360:
-            raise ValueError(
-                f"perception.fov_deg must be a full cone angle in (0, 360] degrees, "
-                f"got {self.fov_deg}"
-            )
-        if not 0 <= self.redraw_keep_probability <= 1:
-            raise ValueError(
-                "perception.redraw_keep_probability must be a probability in [0, 1], "
-                f"got {self.redraw_keep_probability}"
-            )
-        if not (
-            math.isfinite(self.heading_min_speed_mps)
-            and self.heading_min_speed_mps >= MIN_HEADING_SPEED_MPS
-        ):
-            raise ValueError(
-                f"perception.heading_min_speed_mps must be a finite speed >= "
-                f"{MIN_HEADING_SPEED_MPS} m/s, got {self.heading_min_speed_mps}"
-            )
+        _check_domains(self, "perception")
+
+
+GAIN = Domain("a fraction in (0, 1]", low=0.0, low_open=True, high=1.0)
+ESCAPE_WEIGHT = Domain(">= 1 and finite", low=1.0)
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
     """The voxel A* and the tracking controller."""
 
-    cell_m: float = 2.0  # paper
-    max_expansions: int = 0  # default 0 = one per cell, enough for a consistent heuristic
-    lookahead_m: float = 1.5  # default: carrot distance of the path tracker
-    corner_speed_mps: float = 1.0  # default: speed through a right-angle corner
-    speed_gain: float = 1.0  # default: fraction of the velocity error removed per step
-    escape_weight: float = 2.0  # default: cost factor of steps through blocked cells
-    body_allowance_m: float = 0.25  # default: tracking room kept beyond the drone's radius
-    fine_cells_m: tuple[float, ...] = (1.0, 0.5)  # default: lattices tried in turn where the
-    # cell_m one finds no path (they keep the believed zones exactly); () for none
+    cell_m: float = _field(2.0, POSITIVE)  # paper
+    max_expansions: int = _field(0, EXPANSIONS)  # default 0 = one per cell, enough for a
+    # consistent heuristic
+    lookahead_m: float = _field(1.5, POSITIVE)  # default: carrot distance of the path tracker
+    corner_speed_mps: float = _field(1.0, POSITIVE)  # default: speed through a right-angle corner
+    speed_gain: float = _field(1.0, GAIN)  # default: fraction of the velocity error removed per
+    # step
+    escape_weight: float = _field(2.0, ESCAPE_WEIGHT)  # default: cost factor of steps through
+    # blocked cells
+    body_allowance_m: float = _field(0.25, NON_NEGATIVE)  # default: tracking room kept beyond
+    # the drone's radius
+    fine_cells_m: tuple[float, ...] = _field((1.0, 0.5), POSITIVE)  # default: lattices tried in
+    # turn where the cell_m one finds no path (they keep the believed zones exactly); () for none
 
     def __post_init__(self) -> None:
-        for name in ("cell_m", "lookahead_m", "corner_speed_mps"):
-            _positive(f"planner.{name}", getattr(self, name))
-        _require(
-            0 <= self.max_expansions <= MAX_COUNT,
-            "planner.max_expansions",
-            f"an integer from 0 to {MAX_COUNT}",
-            self.max_expansions,
-        )
-        if not 0 < self.speed_gain <= 1:
-            raise ValueError(f"planner.speed_gain must be in (0, 1], got {self.speed_gain}")
-        _require(
-            1 <= self.escape_weight < math.inf,
-            "planner.escape_weight",
-            ">= 1 and finite",
-            self.escape_weight,
-        )
-        _non_negative("planner.body_allowance_m", self.body_allowance_m)
+        _check_domains(self, "planner")
         cells = (self.cell_m, *self.fine_cells_m)
         if not all(0 < b < a for a, b in zip(cells[:-1], cells[1:])):
             raise ValueError(
@@ -296,13 +275,18 @@ class ScoringConfig:
     label policy, so the planner keeps what the policy says in the units the score uses.
     """
 
-    zone_id_m: float = 3.0  # paper: standoff from a known object's surface
-    zone_ood_m: float = 12.0  # paper: standoff from an unknown obstacle's surface
-    time_limit_s: float = 120.0  # default
-    zone_to: str = "centre"  # default: standoffs end at the drone's centre, or "surface"
-    feasibility_margin_m: float = 0.5  # default: a feasible world's witness keeps this outside
-    no_progress_s: float = 60.0  # default: within no_progress_m of where it was this long ago:
-    no_progress_m: float = 0.5  # default: ... the episode ends stuck (no_progress)
+    zone_id_m: float = _field(3.0, NON_NEGATIVE)  # paper: standoff from a known object's surface
+    zone_ood_m: float = _field(12.0, NON_NEGATIVE)  # paper: standoff from an unknown obstacle's
+    # surface
+    time_limit_s: float = _field(120.0, POSITIVE)  # default
+    zone_to: str = _field("centre", choice(ZONE_CONVENTIONS))  # default: standoffs end at the
+    # drone's centre, or "surface"
+    feasibility_margin_m: float = _field(0.5, NON_NEGATIVE)  # default: a feasible world's
+    # witness keeps this outside
+    no_progress_s: float = _field(60.0, POSITIVE)  # default: within no_progress_m of where it
+    # was this long ago:
+    no_progress_m: float = _field(0.5, NON_NEGATIVE)  # default: ... the episode ends stuck
+    # (no_progress)
 
     def zone(self, true_class: str) -> float | None:
         """Standoff from the object's surface in metres, or None where there is no zone (bg)."""
@@ -313,17 +297,7 @@ class ScoringConfig:
         return drone_radius_m if self.zone_to == "surface" else 0.0
 
     def __post_init__(self) -> None:
-        for name in ("zone_id_m", "zone_ood_m"):
-            _non_negative(f"scoring.{name}", getattr(self, name))
-        if self.zone_to not in ZONE_CONVENTIONS:
-            raise ValueError(
-                f"scoring.zone_to must be one of {', '.join(ZONE_CONVENTIONS)}, "
-                f"got {self.zone_to!r}"
-            )
-        _positive("scoring.time_limit_s", self.time_limit_s)
-        for name in ("feasibility_margin_m", "no_progress_m"):
-            _non_negative(f"scoring.{name}", getattr(self, name))
-        _positive("scoring.no_progress_s", self.no_progress_s)
+        _check_domains(self, "scoring")
 
 
 @dataclass(frozen=True)

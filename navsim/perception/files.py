@@ -41,10 +41,13 @@ import tempfile
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cache
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from navsim import schema
 from navsim.config import NAME_PATTERN, TRUE_CLASSES
 from navsim.perception.model import (
     DEFAULT_DIRICHLET_PRIOR,
@@ -54,6 +57,12 @@ from navsim.perception.model import (
     PerceptionModel,
     bin_edges_problem,
 )
+
+MODEL_SCHEMA_FILE = Path(str(resources.files("navsim.scenarios"))) / "schemas" / "model.schema.json"
+"""The shipped JSON Schema of model files (``model_schema()`` as text; ``navsim schema model``)."""
+
+SCHEMA_DIRECTIVE = "#:schema "
+"""How a TOML file names its JSON Schema for Taplo / Even Better TOML: a first-line comment."""
 
 RENORMALIZE_TOLERANCE = 0.005
 """A probability row summing to 1 within this is rounding (published tables): renormalized."""
@@ -262,6 +271,11 @@ def parse_detection_table(
     Raises:
         ModelFileError: one line per problem, ``LABEL: PREFIXdetection.FIELD: ...``.
     """
+    problems = schema_problems(
+        {"detection": table}, {"properties": {"detection": detection_schema()}}
+    )
+    if problems:
+        raise ModelFileError([f"{label}: {prefix}{line}" for line in problems])
     validator = _Validator(label, Path(label), prefix)
     detection, edges, _ = validator._detection({"detection": table})
     if validator.errors:
@@ -269,8 +283,292 @@ def parse_detection_table(
     return detection, edges
 
 
+PROBABILITY_WORDS = "a probability in [0, 1]"
+PAIR_WORDS = "[low, high] with 0 <= low <= high <= 1"
+EDGES_WORDS = "range-bin edges in metres from 0 up, e.g. [0, 10, 20, 30]"
+CLEARANCE_WORDS = f'a clearance in metres in [0, {MAX_CLEARANCE_M:g}] or "{TRAVERSABLE}"'
+ROW_TABLES = ("rows", "counts", "interval95")
+BINNED_TABLES = ("rows_by_range", "counts_by_range")
+
+
+def _probability(description: str = PROBABILITY_WORDS, *, slack: float = 0.0) -> dict:
+    """A probability; ``slack`` above 1 for the rounding of published tables."""
+    return {"type": "number", "minimum": 0, "maximum": 1 + slack, "description": description}
+
+
+def _pair() -> dict:
+    return {
+        "type": "array",
+        "items": _probability(PAIR_WORDS),
+        "minItems": 2,
+        "maxItems": 2,
+        "description": PAIR_WORDS,
+    }
+
+
+def _list(items: dict, description: str, length: int | None = None) -> dict:
+    node = {"type": "array", "items": items, "description": description}
+    if length is not None:
+        node.update(minItems=length, maxItems=length)
+    return node
+
+
+def _per_class(node: dict, description: str, *, required: bool = True) -> dict:
+    """A table with one ``node`` per true class (id, ood, bg)."""
+    required_classes = TRUE_CLASSES if required else ()
+    return schema.table({c: node for c in TRUE_CLASSES}, description, required=required_classes)
+
+
+def _edges() -> dict:
+    return _list({"type": "number", "minimum": 0, "maximum": schema.FLOAT_MAX}, EDGES_WORDS)
+
+
+def _rows_of(labels: tuple[str, ...], *, counts: bool) -> dict:
+    """One row of ``labels``: probabilities, or raw counts with at least one above 0."""
+    names = ", ".join(labels)
+    if counts:
+        entry = {
+            "type": "number",
+            "minimum": 0,
+            "maximum": MAX_COUNT,
+            "multipleOf": 1,
+            "description": "a whole number of detections in [0, 2**53]",
+        }
+        row = _list(entry, f"one raw count per label ({names}), at least one above 0", len(labels))
+        row["contains"] = {"exclusiveMinimum": 0}
+        return row
+    entry = _probability(slack=RENORMALIZE_TOLERANCE)
+    return _list(entry, f"one probability per label ({names}), summing to 1", len(labels))
+
+
+def _kind_properties(labels: tuple[str, ...]) -> dict:
+    """The tables whose shape follows the label set: rows, counts, intervals, clearances."""
+    rows, counts = _rows_of(labels, counts=False), _rows_of(labels, counts=True)
+    pairs = _list(_pair(), f"one [low, high] per label ({', '.join(labels)})", len(labels))
+    clearance = {
+        "if": {"type": "string"},
+        "then": {"const": TRAVERSABLE, "description": CLEARANCE_WORDS},
+        "else": {
+            "type": "number",
+            "minimum": 0,
+            "maximum": MAX_CLEARANCE_M,
+            "description": CLEARANCE_WORDS,
+        },
+        "description": CLEARANCE_WORDS,
+    }
+    per_bin = "one row per range bin (the nearest first)"
+
+    def binned(row: dict, what: str, *, intervals: bool) -> dict:
+        properties = {"range_bins_m": _edges(), **{c: _list(row, per_bin) for c in TRUE_CLASSES}}
+        if intervals:
+            properties["interval95"] = _per_class(
+                _list(pairs, "one list of [low, high] per label for each range bin"),
+                "per true class, one list of [low, high] pairs per range bin",
+            )
+        return schema.table(
+            properties,
+            f"a table with range_bins_m and, per true class, one row of {what} per range bin",
+            required=("range_bins_m", *TRUE_CLASSES),
+        )
+
+    return {
+        "rows": _per_class(rows, "P[true class, label]: one row of probabilities per true class"),
+        "counts": _per_class(counts, "raw detection counts: one row per true class"),
+        "interval95": _per_class(pairs, "per true class, one [low, high] per label"),
+        "clearance_m": schema.table(
+            {label: clearance for label in labels},
+            f"a table with, per label ({', '.join(labels)}), {CLEARANCE_WORDS}",
+            required=labels,
+        ),
+        "rows_by_range": binned(rows, "probabilities", intervals=True),
+        "counts_by_range": binned(counts, "raw counts", intervals=False),
+    }
+
+
+def detection_schema() -> dict:
+    """The schema of a [detection] table (a model file's, or a scenario agent's)."""
+    one = "a probability in [0, 1] (a list of them, one per bin, with range_bins_m)"
+    binned = _per_class(
+        _list(_probability(), "one probability in [0, 1] per range bin"),
+        "per true class, one probability per range bin",
+    )
+    binned["properties"]["interval95"] = _per_class(
+        _list(_pair(), "one [low, high] per range bin"),
+        "per true class, one [low, high] per range bin",
+    )
+    single = _per_class(_probability(one), "per true class, the probability of being detected")
+    single["properties"]["interval95"] = _per_class(_pair(), "per true class, one [low, high]")
+    described = (
+        "a table with, per true class, the probability of being detected (one per range bin "
+        "with range_bins_m)"
+    )
+    properties = {"range_bins_m": _edges(), **{c: {"description": one} for c in TRUE_CLASSES}}
+    properties["interval95"] = {"description": "per true class, the 95% interval"}
+    node = schema.table(properties, described, required=TRUE_CLASSES)
+    branches = {key: value for key, value in binned.items() if key != "description"}
+    node["if"] = {"required": ["range_bins_m"]}
+    node["then"] = {"properties": branches["properties"]}
+    node["else"] = {"properties": single["properties"]}
+    return node
+
+
+@cache
+def model_schema() -> dict:
+    """The JSON Schema (draft 7) of a perception-model file.
+
+    It states every key, type and range, the label sets and the shapes that follow them, and
+    which tables go together (counts for ``sample = "dirichlet"``, no prior without it). The
+    rest is ``parse_model_text``'s code: the name equals the file's stem, rows sum to 1, rows
+    and counts agree, intervals are ordered, range-bin edges increase from 0 and each row list
+    has one row per bin.
+    """
+    sets = "the three-way labels [id, ood, bg] or the two-class labels [object, none] (any order)"
+    label_sets = [
+        {"items": {"enum": list(labels)}, "minItems": len(labels), "maxItems": len(labels)}
+        for labels in LABEL_SETS.values()
+    ]
+    provenance_keys = sorted({k for req, opt in PROVENANCE_KEYS.values() for k in req + opt})
+    provenance = schema.table(
+        {
+            "kind": {
+                "enum": list(PROVENANCE_KEYS),
+                "description": "one of " + ", ".join(f'"{kind}"' for kind in PROVENANCE_KEYS),
+            },
+            **{key: {"description": "see kind"} for key in provenance_keys},
+        },
+        "a [provenance] table with kind = " + " | ".join(f'"{k}"' for k in PROVENANCE_KEYS),
+        required=["kind"],
+        closed=False,
+    )
+    provenance["allOf"] = [
+        {
+            "if": {"properties": {"kind": {"const": kind}}, "required": ["kind"]},
+            "then": schema.table(
+                {
+                    "kind": {"const": kind},
+                    **{
+                        key: (
+                            {"type": "integer", "minimum": 0, "description": "an integer >= 0"}
+                            if key == "rows_used"
+                            else schema.string("a non-empty string")
+                        )
+                        for key in required + optional
+                    },
+                },
+                f"a [provenance] table of kind {kind!r}",
+                required=required,
+            ),
+        }
+        for kind, (required, optional) in PROVENANCE_KEYS.items()
+    ]
+    three, two = _kind_properties(THREE_WAY_LABELS), _kind_properties(TWO_CLASS_LABELS)
+    properties = {
+        "name": schema.string(
+            "the file's stem: letters, digits, '.', '_' or '-'", pattern=f"^{NAME_PATTERN.pattern}$"
+        ),
+        "description": schema.string("a non-empty string"),
+        "labels": {
+            "type": "array",
+            "uniqueItems": True,
+            "anyOf": label_sets,
+            "description": sets,
+        },
+        "sample": {
+            "enum": list(SAMPLING_RULES),
+            "default": "fixed",
+            "description": "one of " + ", ".join(SAMPLING_RULES),
+        },
+        "prior": {
+            "type": "number",
+            "exclusiveMinimum": 0,
+            "maximum": schema.FLOAT_MAX,
+            "default": DEFAULT_DIRICHLET_PRIOR,
+            "description": "a Dirichlet concentration > 0 added to every count",
+        },
+        "provenance": provenance,
+        **{key: {"description": node["description"]} for key, node in three.items()},
+        "detection": detection_schema(),
+    }
+    node = schema.table(
+        properties,
+        "a navsim perception model",
+        required=["name", "description", "labels", "provenance", "clearance_m"],
+    )
+    two_class = {"properties": {"labels": {"contains": {"const": "object"}}}}
+    fixed_only = '"fixed"'
+    node["allOf"] = [
+        {"if": two_class, "then": {"properties": two}, "else": {"properties": three}},
+        {"if": {"not": {"required": ["counts"]}}, "then": {"required": ["rows"]}},
+        {
+            "if": {"not": {"required": ["counts"]}},
+            "then": {
+                "properties": {
+                    "sample": {
+                        "const": "fixed",
+                        "description": f'{fixed_only}: sample = "dirichlet" needs raw counts '
+                        "in a [counts] table",
+                    }
+                }
+            },
+        },
+        {
+            "if": {"anyOf": [{"required": ["rows_by_range"]}, {"required": ["counts_by_range"]}]},
+            "then": {
+                "properties": {
+                    "sample": {
+                        "const": "fixed",
+                        "description": f"{fixed_only}: range-binned rows are not sampled",
+                    }
+                }
+            },
+        },
+        {
+            "if": {
+                "not": {"properties": {"sample": {"const": "dirichlet"}}, "required": ["sample"]}
+            },
+            "then": {
+                "properties": {
+                    "prior": {"not": {}, "description": 'no prior without sample = "dirichlet"'}
+                }
+            },
+        },
+    ]
+    return {"$schema": schema.DRAFT, "title": "navsim perception model", **node}
+
+
+def _columns(labels: tuple[str, ...] | None):
+    """Names for the list indices of a model file's fields: label names where a row is."""
+
+    def columns(path: list) -> tuple[str, ...] | None:
+        if not path or labels is None:
+            return None
+        top = path[0]
+        if top in ROW_TABLES and len(path) == 2:
+            return labels
+        if top in BINNED_TABLES and len(path) == 3:
+            return labels
+        if top == "rows_by_range" and len(path) == 4 and path[1] == "interval95":
+            return labels
+        return None
+
+    return columns
+
+
+def schema_problems(
+    data: dict, node: dict, *, prefix: str = "", labels: tuple[str, ...] | None = None
+) -> list[str]:
+    """``FIELD: problem`` lines for what ``data`` breaks in the schema ``node``.
+
+    ``labels`` name the columns of confusion-matrix rows (``rows.ood[ood]``).
+    """
+    return [
+        f"{prefix}{field}: {problem}"
+        for field, problem in schema.problems(data, node, columns=_columns(labels))
+    ]
+
+
 class _Validator:
-    """Walks one parsed file, collecting one message per problem."""
+    """The rules beyond the schema, on a file the schema passed; one message per problem."""
 
     def __init__(self, label: str, path: Path, prefix: str = "") -> None:
         self.label = label
@@ -282,56 +580,42 @@ class _Validator:
         self.errors.append(f"{self.label}: {self.prefix}{field_name}: {message}")
 
     def validate(self, data: dict) -> ModelFile:
-        for key in data:
-            if key not in TOP_LEVEL_KEYS:
-                self.fail(key, f"unknown key, expected one of {', '.join(TOP_LEVEL_KEYS)}")
-        name = self._name(data)
-        description = self._string(data, "description", required=True)
-        labels = self._labels(data)
-        n_labels = None if labels is None else len(labels)
-        sample, prior = self._sampling(data)
-        provenance = self._provenance(data)
-        rows = self._matrix_table(data, "rows", n_labels, labels, counts=False)
-        counts = self._matrix_table(data, "counts", n_labels, labels, counts=True)
-        intervals = self._intervals(data, n_labels, labels)
+        labels = data.get("labels")
+        labels = tuple(labels) if isinstance(labels, list) and label_kind(labels) else None
+        problems = schema_problems(data, model_schema(), labels=labels)
+        if problems:
+            raise ModelFileError([f"{self.label}: {line}" for line in problems])
+        name = data["name"]
+        if name != self.path.stem:
+            self.fail(
+                "name",
+                f"{name!r} differs from the file name {self.path.name!r}, expected the name "
+                f"to equal the file's stem ({self.path.stem!r})",
+            )
+        sample = data.get("sample", "fixed")
+        prior = float(data.get("prior", DEFAULT_DIRICHLET_PRIOR))
+        provenance = dict(data["provenance"])
+        rows = self._matrix(data.get("rows"))
+        counts = self._matrix(data.get("counts"))
+        intervals = self._intervals(data.get("interval95"), "interval95", labels)
         detection, detection_bins, detection_intervals = self._detection(data)
-        row_edges, row_values, range_intervals = self._binned_table(
-            data, "rows_by_range", n_labels, labels, counts=False
-        )
-        count_edges, count_values, _ = self._binned_table(
-            data, "counts_by_range", n_labels, labels, counts=True
-        )
+        row_edges, row_values, range_intervals = self._binned_table(data, "rows_by_range", labels)
+        count_edges, count_values, _ = self._binned_table(data, "counts_by_range", labels)
         range_matrices, range_bins, range_note = self._range_matrices(
             (row_edges, row_values), (count_edges, count_values), labels
         )
-        clearance = self._clearance(data, labels)
-        if "rows" not in data and "counts" not in data:
-            self.fail("rows", "missing, expected probabilities in [rows] or raw counts in [counts]")
-        if sample == "dirichlet" and "counts" not in data:
-            self.fail(
-                "sample", "'dirichlet' without counts, expected raw counts in a [counts] table"
-            )
-        if sample == "dirichlet" and ("rows_by_range" in data or "counts_by_range" in data):
-            self.fail(
-                "sample",
-                "'dirichlet' with range-binned rows, expected sample = \"fixed\" (binned rows "
-                "are not sampled)",
-            )
+        clearance = {
+            label: None if value == TRAVERSABLE else float(value)
+            for label, value in data["clearance_m"].items()
+        }
 
         matrix, written_sums, notes = None, None, []
         if counts is not None:
             totals = counts.sum(axis=1)
-            for i, true_class in enumerate(TRUE_CLASSES):
-                if totals[i] <= 0:
-                    self.fail(
-                        f"counts.{true_class}",
-                        "row total is 0, expected at least one detection per true class",
-                    )
-            if np.all(totals > 0):
-                matrix, written_sums = counts / totals[:, None], totals
-                if rows is not None:
-                    self._rows_agree_with_counts(rows, matrix, labels)
-        elif rows is not None:
+            matrix, written_sums = counts / totals[:, None], totals
+            if rows is not None:
+                self._rows_agree_with_counts(rows, matrix, labels)
+        else:
             matrix, written_sums, note = self._normalized_rows(rows)
             if note:
                 notes.append(note)
@@ -344,13 +628,12 @@ class _Validator:
                 notes.append(f"interval95 excludes the probability it is given for: {outside}")
         if self.errors:
             raise ModelFileError(self.errors)
-        kind = label_kind(labels)
         model = PerceptionModel(
             name=name,
-            labels=tuple(labels),
+            labels=labels,
             matrix=matrix,
             clearance_m=tuple(clearance[label] for label in labels),
-            description=description,
+            description=data["description"],
             provenance=format_provenance(provenance),
             counts=counts,
             sample=sample,
@@ -364,7 +647,7 @@ class _Validator:
         return ModelFile(
             model=model,
             path=self.path,
-            kind=kind,
+            kind=label_kind(labels),
             provenance=provenance,
             written_sums=written_sums,
             intervals=intervals,
@@ -373,195 +656,38 @@ class _Validator:
             range_intervals=range_intervals,
         )
 
-    def _string(self, data: Mapping, key: str, *, required: bool, prefix: str = "") -> str | None:
-        field_name = f"{prefix}{key}"
-        if key not in data:
-            if required:
-                self.fail(field_name, "missing, expected a non-empty string")
+    @staticmethod
+    def _matrix(table: dict | None) -> np.ndarray | None:
+        """(3, L) of a [rows] or [counts] table, in true-class order."""
+        if table is None:
             return None
-        value = data[key]
-        if not isinstance(value, str) or not value.strip():
-            self.fail(field_name, f"{value!r}, expected a non-empty string")
-            return None
-        return value
+        return np.array([table[c] for c in TRUE_CLASSES], dtype=float)
 
-    def _name(self, data: Mapping) -> str | None:
-        name = self._string(data, "name", required=True)
-        if name is None:
-            return None
-        if not NAME_PATTERN.fullmatch(name):
-            self.fail("name", f"{name!r}, expected letters, digits, '.', '_' or '-'")
-            return None
-        if name != self.path.stem:
-            self.fail(
-                "name",
-                f"{name!r} differs from the file name {self.path.name!r}, expected the name "
-                f"to equal the file's stem ({self.path.stem!r})",
-            )
-        return name
+    def _pairs_ordered(self, field_name: str, pairs: np.ndarray, names) -> bool:
+        """Whether each [low, high] of ``pairs`` (..., 2) has low <= high; one message per other."""
+        if pairs.ndim == 1:
+            if pairs[0] > pairs[1]:
+                self.fail(field_name, f"{[float(x) for x in pairs]!r}, expected {PAIR_WORDS}")
+                return False
+            return True
+        ok = True
+        for index in zip(*np.nonzero(pairs[..., 0] > pairs[..., 1]), strict=True):
+            where = "".join(f"[{name(i)}]" for name, i in zip(names, index, strict=True))
+            shown = [float(x) for x in pairs[index]]
+            self.fail(f"{field_name}{where}", f"{shown!r}, expected {PAIR_WORDS}")
+            ok = False
+        return ok
 
-    def _labels(self, data: Mapping) -> tuple[str, ...] | None:
-        sets = "the three-way labels [id, ood, bg] or the two-class labels [object, none]"
-        expected = f"expected {sets}"
-        if "labels" not in data:
-            self.fail("labels", f"missing, {expected}")
-            return None
-        labels = data["labels"]
-        if not isinstance(labels, list) or not all(isinstance(x, str) for x in labels):
-            self.fail("labels", f"{labels!r}, expected a list of strings: {sets}")
-            return None
-        known = set(THREE_WAY_LABELS) | set(TWO_CLASS_LABELS)
-        unknown = [x for x in labels if x not in known]
-        if unknown:
-            self.fail("labels", f"unknown label {unknown[0]!r}, {expected}")
-            return None
-        duplicates = sorted({x for x in labels if labels.count(x) > 1})
-        if duplicates:
-            self.fail("labels", f"label {duplicates[0]!r} appears twice, {expected}")
-            return None
-        if label_kind(labels) is None:
-            self.fail("labels", f"{labels} is not a complete label set, {expected} (any order)")
-            return None
-        return tuple(labels)
-
-    def _sampling(self, data: Mapping) -> tuple[str, float]:
-        sample = data.get("sample", "fixed")
-        if sample not in SAMPLING_RULES:
-            self.fail("sample", f"{sample!r}, expected one of {', '.join(SAMPLING_RULES)}")
-            sample = "fixed"
-        prior = DEFAULT_DIRICHLET_PRIOR
-        if "prior" in data:
-            value = data["prior"]
-            if sample != "dirichlet":
-                self.fail("prior", 'given without sample = "dirichlet", expected no prior')
-            elif not _is_number(value) or not (math.isfinite(value) and value > 0):
-                self.fail(
-                    "prior",
-                    f"{value!r}, expected a Dirichlet concentration > 0 added to every count",
-                )
-            else:
-                prior = float(value)
-        return sample, prior
-
-    def _provenance(self, data: Mapping) -> dict:
-        if "provenance" not in data:
-            self.fail(
-                "provenance",
-                "missing, expected a [provenance] table with kind = "
-                + " | ".join(f'"{k}"' for k in PROVENANCE_KEYS),
-            )
-            return {}
-        table = data["provenance"]
-        if not isinstance(table, dict):
-            self.fail("provenance", f"{table!r}, expected a table")
-            return {}
-        kind = table.get("kind")
-        if kind not in PROVENANCE_KEYS:
-            self.fail(
-                "provenance.kind",
-                f"{kind!r}, expected one of " + ", ".join(f'"{k}"' for k in PROVENANCE_KEYS),
-            )
-            return {}
-        required, optional = PROVENANCE_KEYS[kind]
-        for key in table:
-            if key != "kind" and key not in required + optional:
-                self.fail(
-                    f"provenance.{key}",
-                    f"unknown key for kind {kind!r}, expected one of "
-                    + ", ".join(("kind",) + required + optional),
-                )
-        for key in required + optional:
-            if key == "rows_used":
-                if key not in table:
-                    self.fail("provenance.rows_used", "missing, expected an integer >= 0")
-                elif not (isinstance(table[key], int) and not isinstance(table[key], bool)) or (
-                    table[key] < 0
-                ):
-                    self.fail("provenance.rows_used", f"{table[key]!r}, expected an integer >= 0")
-            else:
-                self._string(table, key, required=key in required, prefix="provenance.")
-        return dict(table)
-
-    def _matrix_table(
-        self,
-        data: Mapping,
-        key: str,
-        n_labels: int | None,
-        labels: tuple[str, ...] | None,
-        *,
-        counts: bool,
+    def _intervals(
+        self, table: dict | None, key: str, labels: tuple[str, ...]
     ) -> np.ndarray | None:
-        if key not in data:
+        if table is None:
             return None
-        table = data[key]
-        what = "raw counts (whole numbers >= 0)" if counts else "probabilities"
-        shape = f"one list of {n_labels} " if n_labels else "one list "
-        if not isinstance(table, dict):
-            self.fail(key, f"expected a table with {shape}{what} per true class (id, ood, bg)")
-            return None
-        for true_class in table:
-            if true_class not in TRUE_CLASSES:
-                self.fail(f"{key}.{true_class}", "unknown true class, expected id, ood, bg")
-        matrix = np.full((len(TRUE_CLASSES), n_labels or 0), np.nan)
+        out = np.array([table[c] for c in TRUE_CLASSES], dtype=float)
         ok = True
         for i, true_class in enumerate(TRUE_CLASSES):
-            field_name = f"{key}.{true_class}"
-            if true_class not in table:
-                self.fail(
-                    field_name, f"missing, expected {shape}{what} per true class (id, ood, bg)"
-                )
-                ok = False
-                continue
-            row = self._row(field_name, table[true_class], n_labels, labels, counts=counts)
-            if row is None:
-                ok = False
-            else:
-                matrix[i] = row
-        return matrix if ok and n_labels is not None else None
-
-    def _row(
-        self,
-        field_name: str,
-        row: object,
-        n_labels: int | None,
-        labels: tuple[str, ...] | None,
-        *,
-        counts: bool,
-    ) -> np.ndarray | None:
-        """One row of probabilities or counts, or None (a problem, or the labels unknown)."""
-        what = "raw counts (whole numbers >= 0)" if counts else "probabilities"
-        if not isinstance(row, list):
-            self.fail(field_name, f"{row!r}, expected a list of {what}")
-            return None
-        if n_labels is not None and len(row) != n_labels:
-            self.fail(
-                field_name,
-                f"{len(row)} entries, expected {n_labels} (one per label: {', '.join(labels)})",
-            )
-            return None
-        out = np.full(len(row), np.nan)
-        ok = True
-        for j, value in enumerate(row):
-            column = labels[j] if labels else str(j)
-            entry = f"{field_name}[{column}]"
-            if not _is_number(value):
-                self.fail(entry, f"{value!r}, expected a number")
-                ok = False
-            elif not math.isfinite(value) or value < 0:
-                self.fail(entry, f"{value!r}, expected a finite number >= 0")
-                ok = False
-            elif counts and value != int(value):
-                self.fail(entry, f"{value!r}, expected a whole number (a count of detections)")
-                ok = False
-            elif counts and value > MAX_COUNT:
-                self.fail(entry, f"{value!r}, expected a count of at most 2**53")
-                ok = False
-            elif not counts and value > 1 + RENORMALIZE_TOLERANCE:
-                self.fail(entry, f"{value!r}, expected a probability in [0, 1]")
-                ok = False
-            else:
-                out[j] = float(value)
-        return out if ok and n_labels is not None else None
+            ok &= self._pairs_ordered(f"{key}.{true_class}", out[i], [labels.__getitem__])
+        return out if ok else None
 
     def _normalized_rows(self, rows: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, str]:
         sums = rows.sum(axis=1)
@@ -598,264 +724,89 @@ class _Validator:
                         f"counts / row total within {RENORMALIZE_TOLERANCE}",
                     )
 
-    def _intervals(
-        self, data: Mapping, n_labels: int | None, labels: tuple[str, ...] | None
-    ) -> np.ndarray | None:
-        if "interval95" not in data:
-            return None
-        table = data["interval95"]
-        expected = "expected [low, high] with 0 <= low <= high <= 1"
-        if not isinstance(table, dict):
-            self.fail("interval95", "expected a table with one list of [low, high] per true class")
-            return None
-        for true_class in table:
-            if true_class not in TRUE_CLASSES:
-                self.fail(f"interval95.{true_class}", "unknown true class, expected id, ood, bg")
-        out = np.full((len(TRUE_CLASSES), n_labels or 0, 2), np.nan)
-        ok = True
-        for i, true_class in enumerate(TRUE_CLASSES):
-            field_name = f"interval95.{true_class}"
-            row = table.get(true_class)
-            if row is None:
-                self.fail(field_name, "missing, expected one [low, high] per label")
-                ok = False
-                continue
-            if not isinstance(row, list) or (n_labels is not None and len(row) != n_labels):
-                self.fail(field_name, f"expected a list of {n_labels or 'L'} [low, high] pairs")
-                ok = False
-                continue
-            for j, pair in enumerate(row):
-                column = labels[j] if labels else str(j)
-                if not _is_interval(pair):
-                    self.fail(f"{field_name}[{column}]", f"{pair!r}, {expected}")
-                    ok = False
-                elif n_labels is not None:
-                    out[i, j] = pair
-        return out if ok and n_labels is not None else None
-
-    def _edges(self, table: Mapping, key: str, *, required: bool) -> tuple[float, ...] | None:
+    def _edges(self, table: dict, key: str) -> tuple[float, ...] | None:
         """The ``range_bins_m`` of table ``key``, or None (absent, or a problem reported)."""
-        field_name = f"{key}.range_bins_m"
-        example = "expected range-bin edges in metres from 0 up, e.g. [0, 10, 20, 30]"
         if "range_bins_m" not in table:
-            if required:
-                self.fail(field_name, f"missing, {example}")
             return None
         edges = table["range_bins_m"]
-        if not isinstance(edges, list) or not all(_is_number(e) for e in edges):
-            self.fail(field_name, f"{edges!r}, {example}")
-            return None
         problem = bin_edges_problem(edges)
         if problem is not None:
-            self.fail(field_name, f"{edges!r}: {problem}")
+            self.fail(f"{key}.range_bins_m", f"{edges!r}: {problem}")
             return None
         return tuple(float(e) for e in edges)
 
-    def _unknown_keys(self, table: Mapping, key: str, allowed: tuple[str, ...]) -> None:
-        for name in table:
-            if name not in allowed:
-                self.fail(f"{key}.{name}", f"unknown key, expected one of {', '.join(allowed)}")
+    def _bin_count(self, field_name: str, values: list, n_bins: int | None, what: str) -> bool:
+        if n_bins is None or len(values) == n_bins:
+            return n_bins is not None
+        self.fail(
+            field_name,
+            f"{len(values)} {what}, expected {n_bins} (one per range bin of range_bins_m)",
+        )
+        return False
 
     def _detection(
-        self, data: Mapping
+        self, data: dict
     ) -> tuple[np.ndarray | None, tuple[float, ...] | None, np.ndarray | None]:
         """[detection]: (3, K) P(detected), the bin edges (None: K = 1), (3, K, 2) intervals."""
-        if "detection" not in data:
+        table = data.get("detection")
+        if table is None:
             return None, None, None
-        table = data["detection"]
-        if not isinstance(table, dict):
-            self.fail(
-                "detection",
-                f"{table!r}, expected a table with, per true class, the probability of being "
-                "detected (one per range bin with range_bins_m)",
-            )
-            return None, None, None
-        self._unknown_keys(table, "detection", ("range_bins_m", *TRUE_CLASSES, "interval95"))
         binned = "range_bins_m" in table
-        edges = self._edges(table, "detection", required=False)
-        n_bins = (len(edges) - 1 if edges is not None else None) if binned else 1
+        edges = self._edges(table, "detection")
+        n_bins = (None if edges is None else len(edges) - 1) if binned else 1
         ok = n_bins is not None
-        out = np.full((len(TRUE_CLASSES), n_bins or 0), np.nan)
-        one = "a probability in [0, 1]"
-        per_class = "one probability in [0, 1] per range bin" if binned else one
-        for i, true_class in enumerate(TRUE_CLASSES):
-            field_name = f"detection.{true_class}"
-            if true_class not in table:
-                self.fail(field_name, f"missing, expected {per_class}")
-                ok = False
-                continue
-            value = table[true_class]
-            if not binned:
-                if isinstance(value, list):
-                    self.fail(
-                        field_name,
-                        f"{value!r} without detection.range_bins_m, expected {one} "
-                        "(or range_bins_m and one probability per bin)",
-                    )
-                    ok = False
-                elif not _is_probability(value):
-                    self.fail(field_name, f"{value!r}, expected {one}")
-                    ok = False
-                elif ok:
-                    out[i, 0] = float(value)
-                continue
-            if not isinstance(value, list):
-                self.fail(field_name, f"{value!r}, expected a list of probabilities, one per bin")
-                ok = False
-                continue
-            if n_bins is not None and len(value) != n_bins:
-                self.fail(
-                    field_name,
-                    f"{len(value)} entries, expected {n_bins} (one per range bin of range_bins_m)",
-                )
-                ok = False
-                continue
-            for k, p in enumerate(value):
-                if not _is_probability(p):
-                    self.fail(f"{field_name}[{k}]", f"{p!r}, expected {one}")
-                    ok = False
-                elif ok:
-                    out[i, k] = float(p)
+        for c in TRUE_CLASSES:
+            if binned:
+                ok &= self._bin_count(f"detection.{c}", table[c], n_bins, "entries")
         intervals = None
         if "interval95" in table:
-            intervals = self._detection_intervals(table["interval95"], binned, n_bins)
-        return (out if ok else None), edges, intervals
-
-    def _detection_intervals(
-        self, table: object, binned: bool, n_bins: int | None
-    ) -> np.ndarray | None:
-        key = "detection.interval95"
-        expected = "expected [low, high] with 0 <= low <= high <= 1"
-        shape = "one [low, high] per range bin" if binned else "one [low, high]"
-        if not isinstance(table, dict):
-            self.fail(key, f"expected a table with, per true class, {shape}")
-            return None
-        self._unknown_keys(table, key, TRUE_CLASSES)
-        out = np.full((len(TRUE_CLASSES), n_bins or 0, 2), np.nan)
-        ok = n_bins is not None
-        for i, true_class in enumerate(TRUE_CLASSES):
-            field_name = f"{key}.{true_class}"
-            value = table.get(true_class)
-            pairs = value if binned else [value]
-            if value is None or not isinstance(pairs, list):
-                self.fail(field_name, f"{value!r}, expected {shape}")
-                ok = False
-                continue
-            if n_bins is not None and len(pairs) != n_bins:
-                self.fail(field_name, f"{len(pairs)} pairs, expected {shape} ({n_bins})")
-                ok = False
-                continue
-            for k, pair in enumerate(pairs):
-                if not _is_interval(pair):
-                    where = f"{field_name}[{k}]" if binned else field_name
-                    self.fail(where, f"{pair!r}, {expected}")
-                    ok = False
-                elif ok:
-                    out[i, k] = pair
-        return out if ok else None
+            given = table["interval95"]
+            for c in TRUE_CLASSES:
+                if binned:
+                    ok &= self._bin_count(f"detection.interval95.{c}", given[c], n_bins, "pairs")
+            if ok:
+                intervals = np.array(
+                    [given[c] if binned else [given[c]] for c in TRUE_CLASSES], dtype=float
+                )
+                for i, c in enumerate(TRUE_CLASSES):
+                    names = [str] if binned else []
+                    pairs = intervals[i] if binned else intervals[i, 0]
+                    ok &= self._pairs_ordered(f"detection.interval95.{c}", pairs, names)
+        if not ok:
+            return None, edges, None
+        out = np.array([table[c] if binned else [table[c]] for c in TRUE_CLASSES], dtype=float)
+        return out, edges, intervals
 
     def _binned_table(
-        self,
-        data: Mapping,
-        key: str,
-        n_labels: int | None,
-        labels: tuple[str, ...] | None,
-        *,
-        counts: bool,
+        self, data: dict, key: str, labels: tuple[str, ...]
     ) -> tuple[tuple[float, ...] | None, np.ndarray | None, np.ndarray | None]:
         """[rows_by_range] / [counts_by_range]: edges, (K, 3, L) values, (K, 3, L, 2) intervals.
 
         Per true class, one row per range bin (bin 0 the nearest), each as in [rows]/[counts].
         """
-        if key not in data:
+        table = data.get(key)
+        if table is None:
             return None, None, None
-        table = data[key]
-        what = "raw counts" if counts else "probabilities"
-        if not isinstance(table, dict):
-            self.fail(
-                key,
-                f"{table!r}, expected a table with range_bins_m and, per true class, one row "
-                f"of {what} per range bin",
-            )
-            return None, None, None
-        allowed = ("range_bins_m", *TRUE_CLASSES) + (() if counts else ("interval95",))
-        self._unknown_keys(table, key, allowed)
-        edges = self._edges(table, key, required=True)
+        edges = self._edges(table, key)
         n_bins = None if edges is None else len(edges) - 1
-        ok = n_bins is not None and n_labels is not None
-        out = np.full((n_bins or 0, len(TRUE_CLASSES), n_labels or 0), np.nan)
-        for i, true_class in enumerate(TRUE_CLASSES):
-            field_name = f"{key}.{true_class}"
-            rows = table.get(true_class)
-            if not isinstance(rows, list) or not all(isinstance(row, list) for row in rows):
-                self.fail(
-                    field_name,
-                    f"{'missing' if rows is None else repr(rows)}, expected a list of rows of "
-                    f"{what}, one row per range bin",
-                )
-                ok = False
-                continue
-            if n_bins is not None and len(rows) != n_bins:
-                self.fail(
-                    field_name,
-                    f"{len(rows)} rows, expected {n_bins} (one per range bin of range_bins_m)",
-                )
-                ok = False
-                continue
-            for k, row in enumerate(rows):
-                values = self._row(f"{field_name}[{k}]", row, n_labels, labels, counts=counts)
-                if values is None:
-                    ok = False
-                elif ok:
-                    out[k, i] = values
+        ok = n_bins is not None
+        for c in TRUE_CLASSES:
+            ok &= self._bin_count(f"{key}.{c}", table[c], n_bins, "rows")
         intervals = None
-        if not counts and "interval95" in table:
-            intervals = self._binned_intervals(table["interval95"], key, n_bins, n_labels, labels)
-        return edges, (out if ok else None), intervals
-
-    def _binned_intervals(
-        self,
-        table: object,
-        key: str,
-        n_bins: int | None,
-        n_labels: int | None,
-        labels: tuple[str, ...] | None,
-    ) -> np.ndarray | None:
-        key = f"{key}.interval95"
-        expected = "expected [low, high] with 0 <= low <= high <= 1"
-        if not isinstance(table, dict):
-            self.fail(key, "expected a table with, per true class, one list of pairs per bin")
-            return None
-        self._unknown_keys(table, key, TRUE_CLASSES)
-        out = np.full((n_bins or 0, len(TRUE_CLASSES), n_labels or 0, 2), np.nan)
-        ok = n_bins is not None and n_labels is not None
-        for i, true_class in enumerate(TRUE_CLASSES):
-            field_name = f"{key}.{true_class}"
-            rows = table.get(true_class)
-            if (
-                not isinstance(rows, list)
-                or (n_bins is not None and len(rows) != n_bins)
-                or not all(
-                    isinstance(row, list) and (n_labels is None or len(row) == n_labels)
-                    for row in rows
-                )
-            ):
-                self.fail(
-                    field_name,
-                    f"expected {n_bins or 'K'} lists (one per range bin) of "
-                    f"{n_labels or 'L'} [low, high] pairs",
-                )
-                ok = False
-                continue
-            for k, row in enumerate(rows):
-                for j, pair in enumerate(row):
-                    column = labels[j] if labels else str(j)
-                    if not _is_interval(pair):
-                        self.fail(f"{field_name}[{k}][{column}]", f"{pair!r}, {expected}")
-                        ok = False
-                    elif ok:
-                        out[k, i, j] = pair
-        return out if ok else None
+        if "interval95" in table and ok:
+            given = table["interval95"]
+            for c in TRUE_CLASSES:
+                ok &= self._bin_count(f"{key}.interval95.{c}", given[c], n_bins, "lists")
+            if ok:
+                intervals = np.array([given[c] for c in TRUE_CLASSES], dtype=float)
+                for i, c in enumerate(TRUE_CLASSES):
+                    names = [str, labels.__getitem__]
+                    ok &= self._pairs_ordered(f"{key}.interval95.{c}", intervals[i], names)
+                intervals = np.moveaxis(intervals, 0, 1)  # (K, 3, L, 2)
+        if not ok:
+            return edges, None, None
+        values = np.array([table[c] for c in TRUE_CLASSES], dtype=float)
+        return edges, np.moveaxis(values, 0, 1), intervals
 
     def _range_matrices(
         self,
@@ -917,50 +868,6 @@ class _Validator:
         if np.any(off > EXACT_SUM_TOLERANCE):
             note = "rows_by_range renormalized to sum to 1 (rounded as written)"
         return row_values / sums[:, :, None], row_edges, note
-
-    def _clearance(self, data: Mapping, labels: tuple[str, ...] | None) -> dict:
-        value_rule = f'a clearance in metres in [0, {MAX_CLEARANCE_M:g}] or "{TRAVERSABLE}"'
-        expected = f"expected {value_rule}"
-        if "clearance_m" not in data:
-            self.fail("clearance_m", f"missing, expected a table with, per label, {value_rule}")
-            return {}
-        table = data["clearance_m"]
-        if not isinstance(table, dict):
-            self.fail("clearance_m", f"{table!r}, expected a table: label = clearance")
-            return {}
-        out: dict[str, float | None] = {}
-        for key, value in table.items():
-            field_name = f"clearance_m.{key}"
-            if labels is not None and key not in labels:
-                self.fail(field_name, f"unknown label, expected one of {', '.join(labels)}")
-            elif value == TRAVERSABLE:
-                out[key] = None
-            elif _is_number(value) and 0 <= value <= MAX_CLEARANCE_M:
-                out[key] = float(value)
-            else:
-                self.fail(field_name, f"{value!r}, {expected}")
-        for label in labels or ():
-            if label not in table:
-                self.fail(f"clearance_m.{label}", f"missing, {expected}")
-        return out
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def _is_probability(value: object) -> bool:
-    return _is_number(value) and 0 <= value <= 1
-
-
-def _is_interval(pair: object) -> bool:
-    """A [low, high] pair with 0 <= low <= high <= 1."""
-    return (
-        isinstance(pair, list)
-        and len(pair) == 2
-        and all(_is_number(x) and math.isfinite(x) for x in pair)
-        and 0 <= pair[0] <= pair[1] <= 1
-    )
 
 
 def _toml_string(text: str) -> str:
@@ -1111,17 +1018,27 @@ def _range_lines(model: PerceptionModel, intervals: np.ndarray | None, digits: i
     return lines
 
 
+def schema_directive(schema_file: Path, toml_file: Path) -> str:
+    """The ``#:schema`` line by which ``toml_file`` names ``schema_file`` (relative to it)."""
+    relative = Path(os.path.relpath(schema_file.resolve(), toml_file.resolve().parent))
+    return f"{SCHEMA_DIRECTIVE}{relative.as_posix()}"
+
+
 def write_model_file(path: str | Path, text: str) -> ModelFile:
     """Validate ``text`` as the model file at ``path`` and write it atomically.
 
     The text is checked first and written to a temporary file in the target folder, then
-    renamed over ``path``: a failure leaves no file, nor a half-written one.
+    renamed over ``path``: a failure leaves no file, nor a half-written one. Unless the text
+    names a schema already, its first line becomes a ``#:schema`` directive with the path of
+    the installed model schema relative to the file, so that an editor checks it.
 
     Raises:
         ModelFileError: if the text would not load back.
     """
     path = Path(path)
     loaded = parse_model_text(text, path=path)
+    if not text.startswith(SCHEMA_DIRECTIVE):
+        text = f"{schema_directive(MODEL_SCHEMA_FILE, path)}\n{text}"
     handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(handle, "w", encoding="utf-8") as stream:

@@ -27,18 +27,18 @@ import copy
 import hashlib
 import itertools
 import json
-import math
 import tomllib
-import types
 import typing
-from dataclasses import MISSING, dataclass, field, fields, is_dataclass, replace
-from functools import cached_property
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from functools import cache, cached_property
 from importlib import resources
 from pathlib import Path
 
+from navsim import schema
 from navsim.agents import Agent
 from navsim.config import (
     HASH_OMIT_AT_DEFAULT,
+    NAME_PATTERN,
     DroneConfig,
     PerceptionConfig,
     PlannerConfig,
@@ -47,7 +47,7 @@ from navsim.config import (
     WorldConfig,
     name_problem,
 )
-from navsim.perception.files import ModelFileError, parse_detection_table
+from navsim.perception.files import ModelFileError, detection_schema, parse_detection_table
 from navsim.perception.library import UnknownModelError, is_path, resolve_model
 from navsim.perception.model import range_coverage_problem
 
@@ -56,6 +56,8 @@ SCENARIO_DIR = Path(str(resources.files("navsim.scenarios")))
 installed with navsim by a wheel, ``pip install .`` or an editable install)."""
 
 DEFAULT_SCENARIO = SCENARIO_DIR / "paper.toml"
+SCENARIO_SCHEMA_FILE = SCENARIO_DIR / "schemas" / "scenario.schema.json"
+"""The shipped JSON Schema of scenario files (``scenario_schema()`` as text)."""
 
 SECTIONS: dict[str, type] = {
     "world": WorldConfig,
@@ -64,19 +66,197 @@ SECTIONS: dict[str, type] = {
     "planner": PlannerConfig,
     "scoring": ScoringConfig,
 }
-TOP_LEVEL = {"name", "description", "sweep", "agents", *SECTIONS}
-SWEEP_KEYS = {"objects", "seeds", "baseline", "compare_to", "compare_pairs", "vary"}
 BASE_VARIANT = "base"
 """The name of the scenario as its file gives it, among its ``[sweep.vary]`` variants."""
 VARY_MODES = ("grid", "one-at-a-time")
 """How ``[sweep.vary]`` combines its keys: every combination, or one key at a time about the
 base scenario (the other keys at the base's values)."""
-AGENT_KEYS = ("model", "perception", "detection")
-"""Keys of an agent given as a table: its model, and optionally its own sensor."""
 
 
 class ScenarioError(ValueError):
     """A scenario file that cannot be used; the message is one line naming file and field."""
+
+
+NAME_WORDS = "letters, digits, '.', '_' or '-', starting with a letter or digit"
+NAME_REGEX = f"^{NAME_PATTERN.pattern}$"
+
+
+def _field_schema(f, hint: object) -> dict:
+    """The schema of one config field: its type from the hint, its range from its domain."""
+    domain = f.metadata.get(schema.DOMAIN, schema.FINITE)
+    default = f.default
+    if hint is bool:
+        node = {"type": "boolean", "description": "true or false"}
+    elif hint is str:
+        node = {"type": "string", **domain.keywords()}
+    elif hint in (int, float):
+        node = schema.number(domain, integer=hint is int)
+    else:  # a tuple of numbers
+        args = typing.get_args(hint)
+        node = {"type": "array", "items": schema.number(domain)}
+        if args[-1] is Ellipsis:
+            node["description"] = f"a list of numbers, each {domain.words}"
+        else:
+            node.update(minItems=len(args), maxItems=len(args))
+            node["description"] = f"a list of {len(args)} numbers, each {domain.words}"
+        default = list(default)
+    node["default"] = default
+    return node
+
+
+def section_schema(section: str) -> dict:
+    """The schema of one scenario section (``[world]``, ``[drone]``, ...), from its dataclass."""
+    cls = SECTIONS[section]
+    hints = typing.get_type_hints(cls)
+    properties = {f.name: _field_schema(f, hints[f.name]) for f in fields(cls)}
+    return schema.table(properties, f"a table of [{section}] fields")
+
+
+def _vary_schema() -> dict:
+    """``[sweep.vary]``: per varied field a list of values (quoted or as nested tables)."""
+
+    def values(node: dict) -> dict:
+        return {
+            "type": "array",
+            "items": node,
+            "minItems": 1,
+            "uniqueItems": True,
+            "description": f"a non-empty list of distinct values, each {node['description']}",
+        }
+
+    sections = {name: section_schema(name) for name in SECTIONS}
+    flat = {
+        f"{name}.{key}": node
+        for name, section in sections.items()
+        for key, node in section["properties"].items()
+    }
+    nested = {
+        name: schema.table(
+            {key: values(node) for key, node in section["properties"].items()},
+            f"a table of {name} fields = [values]",
+        )
+        for name, section in sections.items()
+    }
+    one_each = {
+        name: schema.table(section["properties"], f"a table of {name} fields = value")
+        for name, section in sections.items()
+    }
+    together = schema.table(
+        {
+            "name": schema.string(f"a variant's name: {NAME_WORDS}", pattern=NAME_REGEX),
+            **flat,
+            **one_each,
+        },
+        "a variant that sets every field it names at once (one value each)",
+        closed=True,
+    )
+    return schema.table(
+        {
+            "mode": {**schema.choice(VARY_MODES).keywords(), "type": "string", "default": "grid"},
+            "together": {
+                "type": "array",
+                "items": together,
+                "description": "[[sweep.vary.together]] tables",
+            },
+            **{key: values(node) for key, node in flat.items()},
+            **nested,
+        },
+        'a table of "section.field" = [values]',
+    )
+
+
+def _agent_schema() -> dict:
+    model = schema.string(
+        "a perception model: a name (navsim perception list) or a path to a .toml model file "
+        "(relative to the scenario file)"
+    )
+    own = schema.table(
+        {
+            "model": model,
+            "perception": schema.table(
+                section_schema("perception")["properties"],
+                "a table of [perception] fields this agent flies with instead",
+            ),
+            "detection": detection_schema(),
+        },
+        "a table: model, and optionally the agent's own perception and detection",
+        required=["model"],
+    )
+    return {
+        "if": {"type": "object"},
+        "then": own,
+        "else": model,
+        "description": "a perception model (name or path), or a table with model = ...",
+    }
+
+
+@cache
+def scenario_schema() -> dict:
+    """The JSON Schema (draft 7) of a scenario file, from the config dataclasses.
+
+    It states every key, type and per-field range (``navsim.config``'s domains); what relates
+    fields (start and goal inside the volume, an agent named by ``baseline`` existing, a model
+    file existing) is checked by ``load_scenario`` after it.
+    """
+    agent_name = f"an agent's name: {NAME_WORDS}"
+    agents = {
+        "type": "array",
+        "items": schema.string("an agent of the file"),
+        "uniqueItems": True,
+        "description": "a list of distinct agents of the file",
+    }
+    sweep = schema.table(
+        {
+            "objects": {
+                "type": "array",
+                "items": {"type": "integer", "minimum": 0, "description": "an integer >= 0"},
+                "minItems": 1,
+                "uniqueItems": True,
+                "description": "a non-empty list of distinct integers >= 0 (the N values)",
+                "default": [15, 30, 60],
+            },
+            "seeds": {
+                "type": "integer",
+                "minimum": 1,
+                "description": "an integer >= 1 (seeds 0 .. seeds-1)",
+                "default": 10,
+            },
+            "baseline": schema.string("the agent relative times are measured against"),
+            "compare_to": {
+                "if": {"type": "string"},
+                "then": schema.string("an agent name or a list of them"),
+                "else": {**agents, "description": "an agent name or a list of them"},
+                "description": "an agent name or a list of them",
+            },
+            "compare_pairs": {
+                "type": "array",
+                "items": {
+                    **agents,
+                    "minItems": 2,
+                    "maxItems": 2,
+                    "description": "a pair [A, B] of two different agents of the file",
+                },
+                "description": "a list of [A, B] pairs of two different agents of the file",
+            },
+            "vary": _vary_schema(),
+        },
+        "a table: objects, seeds, baseline, compare_to, compare_pairs, vary",
+    )
+    properties = {
+        "name": schema.string(f"a name: {NAME_WORDS}", pattern=NAME_REGEX),
+        "description": {"type": "string", "description": "a string"},
+        **{name: section_schema(name) for name in SECTIONS},
+        "sweep": sweep,
+        "agents": {
+            "type": "object",
+            "minProperties": 1,
+            "propertyNames": {"pattern": NAME_REGEX, "description": agent_name},
+            "additionalProperties": _agent_schema(),
+            "description": "a table of agent name = perception model (name or path)",
+        },
+    }
+    node = schema.table(properties, "a navsim scenario file", required=["agents"])
+    return {"$schema": schema.DRAFT, "title": "navsim scenario file", **node}
 
 
 @dataclass(frozen=True)
@@ -205,25 +385,17 @@ def _parse(path: Path, text: str, data: dict) -> ScenarioFile:
     def fail(field: str, problem: str) -> typing.NoReturn:
         raise ScenarioError(f"{path}: {field}: {problem}")
 
-    for key in data:
-        if key not in TOP_LEVEL:
-            fail(key, f"unknown key (expected one of {', '.join(sorted(TOP_LEVEL))})")
+    problems = schema.problems(data, scenario_schema())
+    if problems:
+        fail(*problems[0])
     name = data.get("name", path.stem)
-    if not isinstance(name, str) or not name:
-        fail("name", f"expected a non-empty string, got {name!r}")
     problem = name_problem(name)
-    if problem is not None:
-        stem = "" if "name" in data else " (the file's stem: the file gives no name)"
-        fail("name", f"name {problem}{stem}")
-    if not isinstance(data.get("description", ""), str):
-        fail("description", "expected a string")
+    if problem is not None:  # the file's stem, which the schema cannot see
+        fail("name", f"name {problem} (the file's stem: the file gives no name)")
 
     sections = {}
     for section, cls in SECTIONS.items():
-        table = data.get(section, {})
-        if not isinstance(table, dict):
-            fail(section, "expected a table")
-        sections[section] = _build(cls, table, section, fail)
+        sections[section] = _build(cls, data.get(section, {}), section, fail)
     try:
         scenario = Scenario(name=name, **sections)
         scenario.drone.substeps  # noqa: B018 - raises on a timestep that does not divide dt
@@ -231,25 +403,10 @@ def _parse(path: Path, text: str, data: dict) -> ScenarioFile:
         fail(_field_of(str(exc)), str(exc))
 
     sweep = data.get("sweep", {})
-    if not isinstance(sweep, dict):
-        fail("sweep", "expected a table")
-    for key in sweep:
-        if key not in SWEEP_KEYS:
-            fail(f"sweep.{key}", f"unknown key (expected one of {', '.join(sorted(SWEEP_KEYS))})")
     objects = sweep.get("objects", [15, 30, 60])
-    problem = _grid_problem(objects, sweep.get("seeds", 10))
-    if problem is not None:
-        fail(f"sweep.{problem[0]}", problem[1])
     seeds = sweep.get("seeds", 10)
-
-    agent_table = data.get("agents")
-    if not isinstance(agent_table, dict) or not agent_table:
-        fail("agents", "expected a table of agent name = perception model (name or path)")
     agents = {}
-    for agent_name, entry in agent_table.items():
-        problem = name_problem(agent_name)
-        if problem is not None:
-            fail(f"agents.{agent_name}", f"an agent's name {problem}")
+    for agent_name, entry in data["agents"].items():
         agents[agent_name] = _agent(
             path, agent_name, entry, data.get("perception", {}), scenario.perception, fail
         )
@@ -466,26 +623,19 @@ def _references(
     compare_to = sweep.get("compare_to", [])
     if isinstance(compare_to, str):
         compare_to = [compare_to]
-    if not isinstance(compare_to, list) or not all(isinstance(a, str) for a in compare_to):
-        fail("sweep.compare_to", f"expected an agent name or a list of them, got {compare_to!r}")
     unknown = [a for a in compare_to if a not in agents]
-    if unknown or len(set(compare_to)) != len(compare_to):
+    if unknown:
         fail(
             "sweep.compare_to",
-            f"expected distinct agents of the file ({', '.join(agents)}), got {compare_to!r}",
+            f"{unknown[0]!r}, expected agents of the file ({', '.join(agents)})",
         )
     pairs = sweep.get("compare_pairs", [])
-    shape = "a list of [A, B] pairs of two different agents of the file"
-    if not isinstance(pairs, list):
-        fail("sweep.compare_pairs", f"expected {shape}, got {pairs!r}")
     for pair in pairs:
-        if (
-            not isinstance(pair, list)
-            or len(pair) != 2
-            or not all(isinstance(a, str) and a in agents for a in pair)
-            or pair[0] == pair[1]
-        ):
-            fail("sweep.compare_pairs", f"expected {shape} ({', '.join(agents)}), got {pair!r}")
+        if not all(a in agents for a in pair):
+            fail(
+                "sweep.compare_pairs",
+                f"{pair!r}, expected agents of the file ({', '.join(agents)})",
+            )
     return tuple(compare_to), tuple((a, b) for a, b in pairs)
 
 
@@ -506,15 +656,10 @@ def _agent(
     field = f"agents.{name}"
     overrides: dict = {}
     if isinstance(entry, dict):
-        for key in entry:
-            if key not in AGENT_KEYS:
-                fail(f"{field}.{key}", f"unknown key (expected one of {', '.join(AGENT_KEYS)})")
-        overrides, entry = entry, entry.get("model")
+        overrides, entry = entry, entry["model"]
         field_of_model = f"{field}.model"
     else:
         field_of_model = field
-    if not isinstance(entry, str) or not entry:
-        fail(field_of_model, f"expected a model name or path, got {entry!r}")
     ref = entry
     if is_path(ref) and not Path(ref).is_absolute():
         ref = str(path.parent / ref)
@@ -533,8 +678,6 @@ def _agent(
     sensor = None
     if "perception" in overrides:
         table = overrides["perception"]
-        if not isinstance(table, dict):
-            fail(f"{field}.perception", "expected a table of [perception] fields")
         prefix = f"{field}.perception"
 
         def fail_here(where: str, problem: str) -> typing.NoReturn:
@@ -646,64 +789,24 @@ def _added_agent(spec: ScenarioFile, ref: str) -> Agent:
 
 
 def _build(cls: type, table: dict, section: str, fail) -> object:
-    known = {f.name: f for f in fields(cls)}
+    """The config ``cls`` of a section ``table`` the schema passed (its relations checked)."""
     hints = typing.get_type_hints(cls)
-    values = {}
-    for key, value in table.items():
-        if key not in known:
-            fail(f"{section}.{key}", f"unknown key (expected one of {', '.join(known)})")
-        values[key] = _coerce(value, hints[key], f"{section}.{key}", fail)
-    missing = [
-        f.name for f in known.values() if f.default is MISSING and f.default_factory is MISSING
-    ]
-    for key in missing:
-        if key not in values:
-            fail(f"{section}.{key}", "required")
+    values = {key: _convert(value, hints[key]) for key, value in table.items()}
     try:
         return cls(**values)
     except ValueError as exc:
         fail(_field_of(str(exc), section), str(exc))
 
 
-def _coerce(value: object, hint: object, field: str, fail) -> object:
-    origin = typing.get_origin(hint)
-    if hint is bool:
-        if not isinstance(value, bool):
-            fail(field, f"expected true or false, got {value!r}")
-        return value
-    if hint is int:
-        if not _is_int(value):
-            fail(field, f"expected an integer, got {value!r}")
-        return value
+def _convert(value: object, hint: object) -> object:
+    """A TOML value the schema passed as the field's Python type: floats, tuples."""
     if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            fail(field, f"expected a number, got {value!r}")
-        try:
-            number = float(value)
-        except OverflowError:
-            fail(field, "expected a number, got an integer beyond every float (about 1.8e308)")
-        if math.isnan(number):
-            fail(field, f"expected a number, got {value!r}")
-        return number
-    if hint is str:
-        if not isinstance(value, str):
-            fail(field, f"expected a string, got {value!r}")
-        return value
-    if origin is tuple and typing.get_args(hint)[-1] is Ellipsis:
-        if not isinstance(value, list):
-            fail(field, f"expected a list of numbers, got {value!r}")
-        return tuple(_coerce(v, typing.get_args(hint)[0], field, fail) for v in value)
-    if origin is tuple:
+        return float(value)
+    if typing.get_origin(hint) is tuple:
         args = typing.get_args(hint)
-        if not isinstance(value, list) or len(value) != len(args):
-            fail(field, f"expected a list of {len(args)} numbers, got {value!r}")
-        return tuple(_coerce(v, a, field, fail) for v, a in zip(value, args))
-    if origin in (typing.Union, types.UnionType):
-        for arg in typing.get_args(hint):
-            if arg is type(None):
-                continue
-            return _coerce(value, arg, field, fail)
-    fail(field, f"unsupported value {value!r}")
+        element = args[0]
+        return tuple(_convert(v, element) for v in value)
+    return value
 
 
 def _grid_problem(objects: object, seeds: object) -> tuple[str, str] | None:

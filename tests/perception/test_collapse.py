@@ -8,7 +8,7 @@ import pytest
 
 from navsim.cli.main import main
 from navsim.perception.collapse import collapse
-from navsim.perception.files import read_model_file
+from navsim.perception.files import MODEL_SCHEMA_FILE, read_model_file
 from navsim.perception.library import SHIPPED_DIR
 from navsim.perception.model import three_way, two_class
 
@@ -97,7 +97,11 @@ def test_shipped_collapses_are_what_the_command_makes_today(head, tmp_path, caps
     shipped = SHIPPED_DIR / f"{head}-collapsed.toml"
     out = tmp_path / shipped.name
     assert run(head, "--out", out) == 0
-    assert out.read_text() == shipped.read_text()  # regenerate with the same command
+    # regenerate with the same command; the first line names the installed model schema,
+    # relative to where the file is written
+    directive, text = out.read_text().split("\n", 1)
+    assert text == shipped.read_text().split("\n", 1)[1]
+    assert (out.parent / directive.removeprefix("#:schema ")).resolve() == MODEL_SCHEMA_FILE
     source = read_model_file(SHIPPED_DIR / f"{head}.toml").model
     model = read_model_file(shipped).model
     np.testing.assert_allclose(model.matrix[:, 0], source.matrix[:, 0] + source.matrix[:, 1])
@@ -153,7 +157,8 @@ def test_derived_provenance_needs_its_keys(tmp_path):
     path.write_text(text)
     assert main(["perception", "validate", str(path)]) == 2
     path.write_text(text.replace('rule = "r"', 'rule = "r"\nsource_model = "m"\ncolour = "x"'))
-    with pytest.raises(ValueError, match="provenance.colour: unknown key for kind 'derived'"):
+    expected = "provenance.colour: unknown key, expected one of kind, source_model, rule"
+    with pytest.raises(ValueError, match=expected):
         read_model_file(path)
     path.write_text(text.replace('rule = "r"', 'rule = "r"\nsource_model = "m"'))
     assert read_model_file(path).model.provenance == "derived from m: r"

@@ -253,27 +253,28 @@ def test_a_value_outside_the_domain_is_refused_in_one_line_naming_file_and_field
         load_scenario(path)
     message = str(caught.value)
     assert "\n" not in message
-    assert message.startswith(f"{path}: {key}: "), message
+    # a list field may be named at the entry that is outside: world.size_m[0]
+    assert message.startswith((f"{path}: {key}: ", f"{path}: {key}[")), message
 
 
 @pytest.mark.parametrize(
     ("key", "value", "words"),
     [
-        ("drone.dt_s", INF, "drone.dt_s must be positive and finite, got inf"),
-        ("world.size_m", [INF, 80.0, 24.0], "three positive finite lengths, got [inf, 80.0"),
-        ("drone.max_speed_mps", INF, "positive and finite, got inf"),
-        ("perception.range_m", INF, "positive and finite, got inf"),
-        ("planner.escape_weight", INF, ">= 1 and finite, got inf"),
-        ("planner.lookahead_m", INF, "positive and finite, got inf"),
-        ("planner.corner_speed_mps", INF, "positive and finite, got inf"),
-        ("planner.cell_m", INF, "positive and finite, got inf"),
+        ("drone.dt_s", INF, "drone.dt_s: inf, expected a number, positive and finite"),
+        ("world.size_m", [INF, 80.0, 24.0], "inf, expected a number, positive and finite"),
+        ("drone.max_speed_mps", INF, "inf, expected a number, positive and at most the speed"),
+        ("perception.range_m", INF, "inf, expected a number, positive and finite"),
+        ("planner.escape_weight", INF, "inf, expected a number, >= 1 and finite"),
+        ("planner.lookahead_m", INF, "inf, expected a number, positive and finite"),
+        ("planner.corner_speed_mps", INF, "inf, expected a number, positive and finite"),
+        ("planner.cell_m", INF, "inf, expected a number, positive and finite"),
         ("planner.cell_m", 25.0, "no larger than the smallest side of world.size_m (24 m)"),
         ("scoring.time_limit_s", 0.1, "at least one control step, drone.dt_s = 0.2 s"),
         ("world.start_m", [0.0, 0.0, 0.0], "at least drone.radius_m = 0.25 m inside every face"),
         ("drone.radius_m", 12.0, "less than half the smallest side of world.size_m (12 m)"),
         ("world.radius_range_m", [0.5, 1e4], "largest object fits in the volume (2 * hi below"),
-        ("scoring.zone_ood_m", INF, ">= 0 and finite, got inf"),
-        ("drone.dt_s", 10**400, "got an integer beyond every float"),
+        ("scoring.zone_ood_m", INF, "inf, expected a number, >= 0 and finite"),
+        ("drone.dt_s", 10**400, "000..., expected a number, positive and finite"),
         ("world.max_redraws", 2**63, f"an integer from 1 to {MAX_COUNT}"),
     ],
 )
@@ -281,7 +282,9 @@ def test_each_known_defect_is_refused_with_its_domain(key, value, words, tmp_pat
     path = write(tmp_path, key, value)
     with pytest.raises(ScenarioError) as caught:
         load_scenario(path)
-    assert str(caught.value).startswith(f"{path}: {key}: ") and words in str(caught.value)
+    message = str(caught.value)
+    assert message.startswith((f"{path}: {key}: ", f"{path}: {key}[")), message
+    assert words in message, message
 
 
 @pytest.mark.parametrize(
@@ -338,7 +341,8 @@ def test_an_agent_key_is_a_name(key, tmp_path):
     with pytest.raises(ScenarioError) as caught:
         load_scenario(path)
     message = str(caught.value)
-    assert message.startswith(f"{path}: agents.{json.loads(key)}: an agent's name must be ")
+    name = json.loads(key)
+    assert message.startswith(f"{path}: agents.{name}: {name!r}, expected an agent's name: ")
     assert "\n" not in message
 
 

@@ -141,13 +141,13 @@ def test_every_variant_flies_its_own_parameters(tmp_path):
         ("range_m=20", "--vary: range_m: unknown field"),
         (
             "perception.range_m=abc",
-            "perception.range_m = abc: perception.range_m: expected a number",
+            "perception.range_m = abc: perception.range_m: 'abc', expected a number",
         ),
-        ("perception.range_m=-5", "perception.range_m must be positive"),
-        ("drone.integrator=verlet", "drone.integrator must be one of"),
+        ("perception.range_m=-5", "perception.range_m: -5, expected a number, positive"),
+        ("drone.integrator=verlet", "drone.integrator: 'verlet', expected one of rk4, euler"),
         ("perception.range_m=20,20", "--vary: perception.range_m: expected distinct values"),
         ("perception.range_m", "--vary: expected SECTION.FIELD=VALUE"),
-        ("perception.occlusion=3", "expected true or false, got 3"),
+        ("perception.occlusion=3", "perception.occlusion: 3, expected true or false"),
     ],
 )
 def test_a_bad_vary_is_one_line_and_exit_2(vary, needle, tmp_path, capfd):
@@ -162,7 +162,9 @@ def test_a_bad_vary_in_a_file_names_the_file_and_the_key(tmp_path):
     path = _vary_file(tmp_path, '"perception.range_m" = [20.0, -1.0]')
     with pytest.raises(ScenarioError) as caught:
         load_scenario(path)
-    assert str(caught.value).startswith(f"{path}: sweep.vary: perception.range_m = -1.0:")
+    assert str(caught.value) == (
+        f"{path}: sweep.vary.perception.range_m[1]: -1.0, expected a number, positive and finite"
+    )
 
 
 def test_a_variant_sweep_resumed_after_sigint_completes_without_duplicates(tmp_path):
