@@ -89,6 +89,7 @@ nav:
       - Train a policy with RL: rl.md
       - Run a sweep on Dask: how-to/dask.md
       - Kilometre worlds: how-to/kilometre-worlds.md
+      - "Editor support: the file schemas": how-to/schemas.md
   - Explanations:
       - The simulation contract: design.md
       - How an episode works: explanations/episode.md

@@ -55,6 +55,10 @@ RUN = {
         "navsim run --agent binary-t075 --objects 60 --seed 3 --trace t.json",
         "navsim run --agent yolov8-aot-m0 --objects 30 --seed 2 --plot episode.png",
     ],
+    "how-to/schemas.md": [
+        "navsim schema model --out model.schema.json",
+        "navsim schema scenario --out scenario.schema.json",
+    ],
     "how-to/add-a-model.md": [
         "navsim perception validate models/mydet.toml",
         "navsim perception show models/mydet.toml",

@@ -25,7 +25,7 @@ def test_every_subpackage_is_listed_for_the_wheel():
 def test_the_package_data_covers_every_shipped_file():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     folder = ROOT / "scenarios"
-    shipped = {p.relative_to(folder) for p in folder.rglob("*.toml")}
+    shipped = {p.relative_to(folder) for p in folder.rglob("*") if p.suffix in (".toml", ".json")}
     patterns = config["package-data"]["navsim.scenarios"]
     covered = {p.relative_to(folder) for pattern in patterns for p in folder.glob(pattern)}
     assert shipped == covered and Path("paper.toml") in shipped and len(shipped) > 1

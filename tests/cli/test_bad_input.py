@@ -116,6 +116,14 @@ CASES = {
         ["plot-episode", "{tmp}/t.json", "--out", "{tmp}/e.png", "--animate", "{tmp}/e.mp4"],
         "--animate: {tmp}/e.mp4: expected a file ending in .gif",
     ),
+    "schema-out-suffix": (
+        ["schema", "model", "--out", "{tmp}/model.txt"],
+        "navsim schema: --out: {tmp}/model.txt: expected a file ending in .json",
+    ),
+    "schema-out-missing-folder": (
+        ["schema", "scenario", "--out", "{tmp}/nodir/s.json"],
+        "folder {tmp}/nodir does not exist",
+    ),
     "render-suffix": (["render", "--out", "{tmp}/flight.avi"], "expected a file ending in .mp4"),
     "from-detections-missing-folder": (
         ["perception", "from-detections", "{tmp}/d.csv", "--out", "{tmp}/nodir/m.toml"],

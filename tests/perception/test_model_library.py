@@ -88,7 +88,7 @@ def test_threshold_models_are_labelled_assumptions_with_reasoning(name):
     raw = tomllib.loads(path.read_text())
     assert raw["provenance"]["kind"] == "assumption"
     assert len(raw["provenance"]["reasoning"]) > 200
-    assert "ASSUMPTION" in path.read_text().splitlines()[0]
+    assert "ASSUMPTION" in path.read_text().splitlines()[1]  # under the #:schema line
     model = read_model_file(path).model
     assert model.labels == ("object", "none")
     assert model.clearance_m == (12.0, None)
