@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
 from navsim.cli.argtypes import check_output
@@ -57,19 +55,13 @@ def schema_text(kind: str) -> str:
 
 def _schema(args: argparse.Namespace) -> int:
     from navsim.cli.outputs import check_output_file
+    from navsim.perception.files import write_atomically
 
     text = schema_text(args.kind)
     if args.out is None:
         print(text, end="")
         return 0
     out = Path(check_output(check_output_file, "navsim schema: --out", args.out, (".json",)))
-    handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomically(out, text)
     print(f"wrote {out}: the JSON Schema of a {args.kind} file")
     return 0

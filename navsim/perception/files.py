@@ -1039,6 +1039,15 @@ def write_model_file(path: str | Path, text: str) -> ModelFile:
     loaded = parse_model_text(text, path=path)
     if not text.startswith(SCHEMA_DIRECTIVE):
         text = f"{schema_directive(MODEL_SCHEMA_FILE, path)}\n{text}"
+    write_atomically(path, text)
+    return loaded
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file in ``path``'s folder, then rename it over ``path``.
+
+    A failure (or an interruption) leaves ``path`` as it was: no file, nor a half-written one.
+    """
     handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(handle, "w", encoding="utf-8") as stream:
@@ -1047,4 +1056,3 @@ def write_model_file(path: str | Path, text: str) -> ModelFile:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return loaded
