@@ -31,6 +31,7 @@ from navsim.agents import Agent
 from navsim.config import TRUE_CLASSES, Scenario
 from navsim.dynamics import braking_clears
 from navsim.geometry import segment_deepening
+from navsim.perception.proposal import Tilt
 from navsim.perception.sampler import UNSEEN
 from navsim.physics import Physics, physics_window
 from navsim.planner.feasibility import (
@@ -192,6 +193,8 @@ class Episode:
         world: a prepared world to fly instead of the generated one (tests, hand-built maps).
         sensor: what observes the world (default: ``LabelSensor``).
         belief: what the labels make of it (default: ``VoxelBelief``).
+        tilt: draw the default sensor's perception from this proposal and fill in the
+            episode's weight (``navsim.perception.proposal``); None: from the model.
 
     Raises:
         TypeError: an argument of the wrong type; ValueError: ``n_objects`` or ``seed`` < 0
@@ -209,6 +212,7 @@ class Episode:
         world: World | None = None,
         sensor: Sensor | None = None,
         belief: Belief | None = None,
+        tilt: Tilt | None = None,
     ) -> None:
         for name, value, kind in (
             ("scenario", scenario, Scenario),
@@ -240,7 +244,9 @@ class Episode:
         self.goal_m = np.asarray(scenario.world.goal_m, dtype=float)
         self.physics = Physics(world, drone, window_m=physics_window(world))
         self.physics.reset(self.start_m)
-        self.sensor = sensor or LabelSensor(scenario, agent, world, n_objects=n_objects, seed=seed)
+        self.sensor = sensor or LabelSensor(
+            scenario, agent, world, n_objects=n_objects, seed=seed, tilt=tilt
+        )
         self.belief = belief or VoxelBelief(scenario, agent, world)
         self.scorer = GroundTruthScorer(
             world, self.goal_m, scenario.world.goal_radius_m, drone.physics_timestep_s, drone,
@@ -643,6 +649,7 @@ def run_episode(
     on_plan: Callable[[float, Plan | None, np.ndarray], None] | None = None,
     planner: Planner | None = None,
     controller: Controller | None = None,
+    tilt: Tilt | None = None,
 ) -> EpisodeResult:
     """Fly one mission and score it against the ground truth.
 
@@ -663,6 +670,8 @@ def run_episode(
         planner: a planner of your own (``navsim.stages.Planner``; default: the voxel A*).
         controller: a controller of your own (``navsim.stages.Controller``; default: the
             guarded tracker).
+        tilt: draw the perception from this proposal (``navsim.perception.proposal``); its
+            ``log_weight`` is the episode's log likelihood ratio afterwards.
 
     Returns:
         The episode record; identical for identical inputs.
@@ -679,7 +688,9 @@ def run_episode(
         if value is not None and not callable(getattr(value, what, None)):
             needs = "callable" if what == "__call__" else f"a {name} (with a {what} method)"
             raise TypeError(f"{name} must be None or {needs}, got {type(value).__name__}")
-    episode = Episode(scenario, agent, n_objects=n_objects, seed=seed, trace=trace, world=world)
+    episode = Episode(
+        scenario, agent, n_objects=n_objects, seed=seed, trace=trace, world=world, tilt=tilt
+    )
     pilot = Autopilot(episode, planner=planner, controller=controller, on_plan=on_plan)
     while not episode.done:
         episode.perceive()

@@ -26,6 +26,7 @@ from navsim.agents import Agent
 from navsim.config import Scenario
 from navsim.dynamics import CONTACT_MARGIN_M, PathTracker
 from navsim.perception.model import episode_matrix
+from navsim.perception.proposal import Tilt
 from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.perception.sight import Heading
 from navsim.planner.grid import Occupancy, VoxelGrid, belief_radii
@@ -156,15 +157,23 @@ class LabelSensor:
         world: the ground truth.
         n_objects: N, for the streams.
         seed: the episode seed.
+        tilt: draw from this proposal and fill in its weight (``navsim.perception.proposal``).
     """
 
     def __init__(
-        self, scenario: Scenario, agent: Agent, world: World, *, n_objects: int, seed: int
+        self,
+        scenario: Scenario,
+        agent: Agent,
+        world: World,
+        *,
+        n_objects: int,
+        seed: int,
+        tilt: Tilt | None = None,
     ) -> None:
         config = scenario.perception if agent.perception is None else agent.perception
         matrix = episode_matrix(agent.model, episode_rng(seed, n_objects, agent.name))
         self.sampler = LabelSampler(
-            world, matrix, config, seed=seed, agent=agent.name, model=agent.model
+            world, matrix, config, seed=seed, agent=agent.name, model=agent.model, tilt=tilt
         )
         start = np.asarray(scenario.world.start_m, dtype=float)
         goal = np.asarray(scenario.world.goal_m, dtype=float)

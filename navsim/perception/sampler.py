@@ -43,6 +43,7 @@ import numpy as np
 
 from navsim.config import PerceptionConfig
 from navsim.perception.model import PerceptionModel, range_bin, range_coverage_problem
+from navsim.perception.proposal import Tilt, TiltedDraws
 from navsim.perception.sight import SightTest, occluders
 from navsim.seeding import object_rng
 from navsim.spatial import near_point
@@ -66,6 +67,8 @@ class LabelSampler:
         agent: the agent's name (keys the per-object streams).
         model: the agent's model, for its detection table and range-binned matrices (None:
             neither, the paper's sensor).
+        tilt: draw from this proposal instead and fill in its weight
+            (``navsim.perception.proposal``); None (default) draws from the model.
 
     Attributes:
         labels: (n,) the believed label index per object, or UNSEEN.
@@ -88,6 +91,7 @@ class LabelSampler:
         seed: int,
         agent: str,
         model: PerceptionModel | None = None,
+        tilt: Tilt | None = None,
     ) -> None:
         self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self._radii = np.asarray(world.radii_m, dtype=np.float64)
@@ -129,6 +133,7 @@ class LabelSampler:
                     for bin_matrix in model.range_matrices
                 ]
                 self._range_bins = model.range_bins_m
+        self._tilted = None if tilt is None else TiltedDraws(tilt, matrix, model)
         self._seed = seed
         self._agent = agent
         n = world.n_objects
@@ -194,6 +199,8 @@ class LabelSampler:
 
     def _draw(self, i: int, position: np.ndarray) -> int | None:
         """One due draw of object ``i``: its new label, or None when it was not detected."""
+        if self._tilted is not None and self._distance(i, position) <= self._tilted.tilt.within_m:
+            return self._draw_tilted(i, position)
         rng = self._rngs[i]
         if rng is None:
             rng = self._rngs[i] = object_rng(self._seed, len(self.labels), self._agent, int(i))
@@ -225,6 +232,36 @@ class LabelSampler:
             if u < edge:
                 return label
         return self._n_labels - 1  # u at the rounding edge of the last cumulative sum
+
+    def _draw_tilted(self, i: int, position: np.ndarray) -> int | None:
+        """``_draw`` with the detection and the label from the proposal, their ratios kept.
+
+        The same numbers of the object's stream in the same order, so Q = P draws as P does.
+        """
+        tilted = self._tilted
+        rng = self._rngs[i]
+        if rng is None:
+            rng = self._rngs[i] = object_rng(self._seed, len(self.labels), self._agent, int(i))
+        true_class = self._class_list[i]
+        if self._detection is not None:
+            k = 0
+            if self._detection_bins is not None:
+                k = range_bin(self._detection_bins, self._distance(i, position))
+            if self._detection[true_class][k] < 1.0 and not tilted.detected(
+                true_class, k, rng.random()
+            ):
+                self.misses[i] += 1
+                return None
+        self.draws += 1
+        keep = self._keep
+        if keep > 0.0:
+            current = int(self.labels[i])
+            if current != UNSEEN and (keep >= 1.0 or rng.random() < keep):
+                return current
+        k = None
+        if self._range_rows is not None:
+            k = range_bin(self._range_bins, self._distance(i, position))
+        return tilted.label(true_class, k, rng.random())
 
     def _distance(self, i: int, position: np.ndarray) -> float:
         offset = self._centres[i] - position

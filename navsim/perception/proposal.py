@@ -1,0 +1,199 @@
+"""Importance sampling of perception: draw an episode's mistakes from a proposal, and weigh it.
+
+An episode's perception is a sequence of random draws from known distributions: per due draw
+of an object, whether it is detected (P(detected) by true class and range bin), and which label
+it gets (the confusion-matrix row of its true class, or of its range bin). A ``Tilt`` replaces
+those distributions by a proposal Q (another model of the same labels) and accumulates, over
+every draw it tilts, ``log P(outcome) - log Q(outcome)``: the episode's log likelihood ratio.
+An estimate that weighs each episode's event indicator by ``exp(log_weight)`` is unbiased for
+the nominal probability (``navsim.study.estimate``). Worlds and keep decisions
+(``perception.redraw_keep_probability``) stay nominal.
+
+A draw is tilted only where Q differs from P, and optionally only for objects within
+``within_m`` of the drone (a state-dependent proposal: the draws far away seldom decide the
+event, and each tilted draw adds variance to the weight). Q must be positive wherever P is (an
+outcome P allows must stay possible), and P(detected) = 1 or 0 must stay so, which keeps the
+random streams aligned: Q = P draws exactly the labels P does, with a weight of exactly 1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from navsim.config import TRUE_CLASSES
+from navsim.perception.model import PerceptionModel
+
+
+class ProposalError(ValueError):
+    """A proposal that cannot tilt this model; the message is one line naming the field."""
+
+
+@dataclass
+class Tilt:
+    """A proposal for one episode's draws, and what they weigh (filled as the episode flies).
+
+    Attributes:
+        matrix: (3, L) Q's rows, or None to draw labels from P.
+        range_matrices: (K, 3, L) Q's range-binned rows (the model's bins), or None.
+        detection: (3, K) Q's detection probabilities (the model's bins), or None.
+        within_m: tilt only the draws of objects at most this far from the drone (metres).
+        log_weight: sum over tilted draws of log P - log Q (natural log).
+        tilted: the number of draws made from Q where Q differs from P.
+        counts: (3, L) label draws made from Q, by true class and label.
+    """
+
+    matrix: np.ndarray | None
+    range_matrices: np.ndarray | None = None
+    detection: np.ndarray | None = None
+    within_m: float = math.inf
+    log_weight: float = 0.0
+    tilted: int = 0
+    counts: np.ndarray | None = field(default=None, repr=False)
+
+    def fresh(self) -> Tilt:
+        """The same proposal with nothing drawn yet (one per episode)."""
+        return Tilt(self.matrix, self.range_matrices, self.detection, self.within_m)
+
+
+def proposal_problem(nominal: PerceptionModel, proposal: PerceptionModel) -> str | None:
+    """Why ``proposal`` cannot tilt ``nominal`` (``FIELD: what, expected what``), or None."""
+    if tuple(proposal.labels) != tuple(nominal.labels):
+        return (
+            f"labels: {list(proposal.labels)}, expected the model's labels "
+            f"{list(nominal.labels)} in the same order"
+        )
+    if nominal.sample != "fixed":
+        return (
+            f"sample: the model {nominal.name!r} draws its matrix per episode "
+            '(sample = "dirichlet"), expected a fixed model to tilt'
+        )
+    pairs = [("rows", nominal.matrix, proposal.matrix)]
+    if nominal.range_matrices is not None:
+        if proposal.range_matrices is None or proposal.range_bins_m != nominal.range_bins_m:
+            return (
+                "rows_by_range: expected the model's range bins "
+                f"{list(nominal.range_bins_m)} with one row per bin"
+            )
+        for k in range(len(nominal.range_matrices)):
+            pairs.append(
+                (f"rows_by_range[{k}]", nominal.range_matrices[k], proposal.range_matrices[k])
+            )
+    for where, p, q in pairs:
+        for i, j in zip(*np.nonzero((p > 0) & (q <= 0)), strict=True):
+            return (
+                f"{where}.{TRUE_CLASSES[i]}[{nominal.labels[j]}]: 0, expected a probability "
+                f"> 0 where the model's is {p[i, j]:.6g} (an outcome the model allows must stay "
+                "possible)"
+            )
+    if proposal.detection is not None:
+        if nominal.detection is None or proposal.detection_bins_m != nominal.detection_bins_m:
+            return "detection: expected the model's [detection] table's range bins, or none"
+        p, q = nominal.detection, proposal.detection
+        bad = (
+            ((p > 0) & (p < 1) & ((q <= 0) | (q >= 1)))
+            | ((p == 1) & (q != 1))
+            | ((p == 0) & (q != 0))
+        )
+        for i, k in zip(*np.nonzero(bad), strict=True):
+            return (
+                f"detection.{TRUE_CLASSES[i]}[{k}]: {q[i, k]:.6g}, expected a probability in "
+                f"(0, 1) where the model's is {p[i, k]:.6g} in (0, 1), and equal to it where "
+                "that is 0 or 1"
+            )
+    return None
+
+
+def tilt_for(
+    nominal: PerceptionModel, proposal: PerceptionModel, *, within_m: float = math.inf
+) -> Tilt:
+    """The ``Tilt`` that draws ``nominal``'s perception from ``proposal``.
+
+    Raises:
+        ProposalError: ``proposal_problem`` found one.
+    """
+    problem = proposal_problem(nominal, proposal)
+    if problem is not None:
+        raise ProposalError(problem)
+    detection = None if proposal.detection is None else np.asarray(proposal.detection, float)
+    return Tilt(
+        matrix=np.asarray(proposal.matrix, dtype=float),
+        range_matrices=None
+        if nominal.range_matrices is None
+        else np.asarray(proposal.range_matrices, dtype=float),
+        detection=detection,
+        within_m=within_m,
+    )
+
+
+class TiltedDraws:
+    """The sampler's side of a ``Tilt``: Q's rows ready to draw from, and the log ratios.
+
+    Args:
+        tilt: the proposal, whose outputs this fills.
+        matrix: (3, L) P, the episode's matrix.
+        model: the nominal model (its range-binned rows and detection table).
+    """
+
+    def __init__(self, tilt: Tilt, matrix: np.ndarray, model: PerceptionModel | None) -> None:
+        self.tilt = tilt
+        p_rows = np.asarray(matrix, dtype=float)
+        q_rows = p_rows if tilt.matrix is None else tilt.matrix
+        tilt.counts = np.zeros(p_rows.shape, dtype=np.int64)
+        self.rows = _cumulative(q_rows)
+        self.log_ratio = _log_ratio(p_rows, q_rows)
+        self.range_rows = self.range_log_ratio = None
+        if model is not None and model.range_matrices is not None:
+            q = model.range_matrices if tilt.range_matrices is None else tilt.range_matrices
+            self.range_rows = [_cumulative(m) for m in q]
+            self.range_log_ratio = [
+                _log_ratio(p, qk) for p, qk in zip(model.range_matrices, q, strict=True)
+            ]
+        self.detection = None
+        self.hit_log_ratio = self.miss_log_ratio = None
+        if model is not None and model.detection is not None:
+            p = np.asarray(model.detection, dtype=float)
+            q = p if tilt.detection is None else tilt.detection
+            self.detection = q.tolist()
+            with np.errstate(divide="ignore", invalid="ignore"):
+                self.hit_log_ratio = np.where(p == q, 0.0, np.log(p) - np.log(q)).tolist()
+                self.miss_log_ratio = np.where(p == q, 0.0, np.log1p(-p) - np.log1p(-q)).tolist()
+
+    def detected(self, true_class: int, k: int, u: float) -> bool:
+        """Whether the draw ``u`` is a detection under Q; its log ratio added."""
+        hit = u < self.detection[true_class][k]
+        ratio = (self.hit_log_ratio if hit else self.miss_log_ratio)[true_class][k]
+        if ratio != 0.0:
+            self.tilt.log_weight += ratio
+            self.tilt.tilted += 1
+        return hit
+
+    def label(self, true_class: int, k: int | None, u: float) -> int:
+        """The label the draw ``u`` gives under Q (bin ``k``, or None: no bins); ratio added."""
+        if k is None:
+            row, ratios = self.rows[true_class], self.log_ratio[true_class]
+        else:
+            row, ratios = self.range_rows[k][true_class], self.range_log_ratio[k][true_class]
+        label = len(row) - 1
+        for j, edge in enumerate(row):
+            if u < edge:
+                label = j
+                break
+        if ratios[label] != 0.0:
+            self.tilt.log_weight += ratios[label]
+            self.tilt.tilted += 1
+        self.tilt.counts[true_class, label] += 1
+        return label
+
+
+def _cumulative(rows: np.ndarray) -> list[list[float]]:
+    return [row.tolist() for row in np.cumsum(np.asarray(rows, dtype=float), axis=1)]
+
+
+def _log_ratio(p: np.ndarray, q: np.ndarray) -> list[list[float]]:
+    """Log P - log Q per cell: 0 where they are equal, -inf where P is 0 and Q is not."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(p == q, 0.0, np.log(p) - np.log(q))
+    return ratio.tolist()
