@@ -678,6 +678,9 @@ def build_parser() -> argparse.ArgumentParser:
     from navsim.cli.robustness import add_parser as add_robustness_parser
 
     add_robustness_parser(subparsers)
+    from navsim.cli.estimate import add_parser as add_estimate_parser
+
+    add_estimate_parser(subparsers)
     from navsim.cli.schema import add_parser as add_schema_parser
 
     add_schema_parser(subparsers)

@@ -339,7 +339,7 @@ class ScenarioFile:
         policy, sampling), not the grid of N, seeds and variants, so a sweep can be extended in
         place; each variant has its own (``Variant.content_hash``).
         """
-        return _content_hash(self.scenario, self.agents)
+        return content_hash_of(self.scenario, self.agents)
 
     @cached_property
     def variants(self) -> tuple[Variant, ...]:
@@ -495,7 +495,8 @@ def _dotted(table: dict, skip: tuple[str, ...], where: str, fail) -> list[tuple[
     return flat
 
 
-def _content_hash(scenario: Scenario, agents: dict[str, Agent]) -> str:
+def content_hash_of(scenario: Scenario, agents: dict[str, Agent]) -> str:
+    """What the episodes of these agents in this scenario depend on, hashed (SHA-256 hex)."""
     payload = {
         "scenario": _plain(scenario),
         "agents": {name: _model_identity(agent) for name, agent in agents.items()},
@@ -566,7 +567,7 @@ def _variant(
     name = name or ",".join(f"{key}={_toml_text(value)}" for key, value in applied)
     values = {**base_values, **dict(applied)}
     return Variant(
-        name, applied, values, parsed.scenario, agents, _content_hash(parsed.scenario, agents)
+        name, applied, values, parsed.scenario, agents, content_hash_of(parsed.scenario, agents)
     )
 
 

@@ -1,0 +1,461 @@
+"""A rare event's probability: plain Monte Carlo, importance sampling, the cross-entropy method.
+
+An event (``EVENTS``) of one agent at one N, over worlds and perception drawn as a sweep draws
+them. Worlds stay nominal (seed s flies the world of seed s); only perception is tilted
+(``navsim.perception.proposal``): each episode carries its likelihood ratio w = P / Q over the
+draws it tilted, and the event's probability is estimated by the weighted mean of its
+indicator, unbiased for any proposal that keeps possible what the model allows.
+
+- ``mc``: episodes from the model; the Wilson 95% interval (which also bounds a rate with no
+  event at all: 0 of n gives an upper end near 3.84 / n).
+- ``is``: episodes from a given proposal; the normal 95% interval of the weighted mean,
+  p +- 1.96 sd(w f) / sqrt(n), its lower end clipped at 0.
+- ``ce``: the cross-entropy method learns the proposal first. Round k flies ``round_episodes``
+  episodes under Q_k; they are ranked by how close they came to the event (``closeness``: 0
+  for an episode with the event, else e.g. the smallest margin to a true zone); the elite are
+  the ``elite`` fraction closest, and the rounds end once all of the elite had the event (an
+  elite member no closer than the episodes left out tells nothing and is left out of the
+  update: a round without an event and with a flat closeness keeps Q_k);
+  Q_{k+1}[c, l] is the elite's weighted count of label l drawn for true class c, normalized
+  per row, mixed with Q_k by ``smoothing`` and kept at least ``floor`` where the model's
+  probability is positive. Then an ``is`` run under the last Q. The rounds are not part of
+  the estimate (their episodes chose the proposal).
+
+The effective sample size n_eff = (sum w)^2 / sum w^2 shows when the weights degenerate (a
+weight is a product over hundreds of draws); ``mc_equivalent_episodes`` = p (1 - p) / se^2 is
+how many plain Monte Carlo episodes give the same standard error.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sqlite3
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from navsim.agents import Agent
+from navsim.config import Scenario
+from navsim.episode import run_episode
+from navsim.perception.proposal import Tilt
+from navsim.scoring import EpisodeResult
+from navsim.world import World
+
+EVENTS = ("unsafe", "collision", "not_completed")
+METHODS = ("mc", "is", "ce")
+Z95 = 1.959963984540054
+"""The two-sided 95% normal quantile."""
+
+ELITE = 0.1
+"""Default elite fraction of a cross-entropy round (the usual 0.01-0.1; 0.1 keeps 20 of 200)."""
+SMOOTHING = 0.7
+"""Default weight of the new proposal in Q_{k+1} = a Q_new + (1 - a) Q_k."""
+CHUNK = 500
+"""Progress is reported every this many episodes."""
+FLOOR = 1e-3
+"""Default smallest proposal probability where the model's is positive: no outcome the model
+allows becomes (nearly) impossible, which would make its weight explode when it happens."""
+
+
+def happened(record: EpisodeResult, event: str) -> bool:
+    """Whether the episode had ``event`` (one of ``EVENTS``)."""
+    if event == "unsafe":
+        return bool(record.unsafe)
+    if event == "collision":
+        return bool(record.collided)
+    return not record.completed
+
+
+def closeness(record: EpisodeResult, event: str, scenario: Scenario) -> float:
+    """How far the episode stayed from ``event``: 0 when it happened, positive otherwise.
+
+    unsafe: the smallest margin to a true zone (m); collision: the smallest gap between the
+    drone's and an object's surface (m); not_completed: the time left when it completed (s).
+    """
+    if happened(record, event):
+        return 0.0
+    if event == "unsafe":
+        margin = record.min_zone_margin_m
+        return math.inf if margin is None else max(float(margin), 1e-12)
+    if event == "collision":
+        gaps = [d for d in (record.min_dist_id_m, record.min_dist_ood_m, record.min_dist_bg_m)]
+        gaps = [d - scenario.drone.radius_m for d in gaps if d is not None]
+        return max(min(gaps), 1e-12) if gaps else math.inf
+    return max(scenario.scoring.time_limit_s - float(record.time_s), 1e-12)
+
+
+@dataclass(frozen=True)
+class Flown:
+    """One weighted episode: what an estimate keeps of it.
+
+    Attributes:
+        seed: the episode seed (and world).
+        event: whether the event happened.
+        closeness: ``closeness`` of its record.
+        log_weight: log P - log Q over its tilted draws (0 for ``mc``).
+        tilted: how many draws were tilted.
+        counts: (3, L) label draws made from the proposal, by true class and label.
+    """
+
+    seed: int
+    event: bool
+    closeness: float
+    log_weight: float
+    tilted: int
+    counts: tuple[tuple[int, ...], ...]
+
+
+def fly(
+    scenario: Scenario,
+    agent: Agent,
+    n_objects: int,
+    seed: int,
+    event: str,
+    tilt: Tilt | None,
+    world: World | None = None,
+) -> Flown:
+    """Fly one episode (tilted when ``tilt`` is given) and keep what the estimate needs.
+
+    ``world``: a prepared world instead of the generated one (a hand-built map).
+    """
+    own = None if tilt is None else tilt.fresh()
+    record = run_episode(scenario, agent, n_objects=n_objects, seed=seed, tilt=own, world=world)
+    counts = () if own is None else tuple(tuple(int(x) for x in row) for row in own.counts)
+    return Flown(
+        seed=seed,
+        event=happened(record, event),
+        closeness=closeness(record, event, scenario),
+        log_weight=0.0 if own is None else float(own.log_weight),
+        tilted=0 if own is None else own.tilted,
+        counts=counts,
+    )
+
+
+@dataclass
+class Estimate:
+    """A probability with its 95% interval and what it cost.
+
+    Attributes:
+        event, method: what was estimated, and how.
+        probability: the estimate.
+        ci95: its 95% interval (Wilson for mc, normal for is / ce).
+        episodes: the episodes flown for it, the cross-entropy rounds included.
+        events: how many of the estimate's own episodes had the event.
+        ess: the effective sample size of the estimate's episodes, (sum w)^2 / sum w^2.
+        mc_equivalent_episodes: plain Monte Carlo episodes for the same standard error, or
+            None where the estimate has none (no event seen).
+        rounds: per cross-entropy round, its level and elite (empty for mc / is).
+        proposal: the final proposal's rows (ce), or None.
+    """
+
+    event: str
+    method: str
+    probability: float
+    ci95: tuple[float, float]
+    episodes: int
+    events: int
+    ess: float
+    mc_equivalent_episodes: float | None
+    rounds: list[dict] = field(default_factory=list)
+    proposal: list[list[float]] | None = None
+
+    def to_dict(self) -> dict:
+        """Plain data for ``--json``."""
+        out = asdict(self)
+        out["ci95"] = list(self.ci95)
+        return out
+
+
+def mc_estimate(flags: Sequence[bool]) -> tuple[float, tuple[float, float], float]:
+    """(rate, Wilson 95% interval, standard error) of plain Monte Carlo indicators."""
+    from navsim.study.report import wilson_interval
+
+    n, k = len(flags), int(sum(flags))
+    p = k / n
+    return p, wilson_interval(k, n), math.sqrt(p * (1 - p) / n)
+
+
+def is_estimate(
+    flags: Sequence[bool], log_weights: Sequence[float]
+) -> tuple[float, tuple[float, float], float, float]:
+    """(estimate, normal 95% interval, standard error, ESS) of weighted indicators.
+
+    The estimate is the mean of w f with w = exp(log weight), its standard error
+    sd(w f) / sqrt(n), the effective sample size (sum w)^2 / sum w^2.
+    """
+    weights = np.exp(np.asarray(log_weights, dtype=float))
+    values = weights * np.asarray(flags, dtype=float)
+    n = len(values)
+    p = float(values.mean())
+    se = float(values.std(ddof=1) / math.sqrt(n)) if n > 1 else math.inf
+    ess = float(weights.sum() ** 2 / (weights**2).sum()) if weights.any() else 0.0
+    return p, (max(0.0, p - Z95 * se), p + Z95 * se), se, ess
+
+
+def mc_equivalent(p: float, se: float) -> float | None:
+    """Plain Monte Carlo episodes whose standard error sqrt(p (1 - p) / n) equals ``se``."""
+    if p <= 0 or not se > 0 or not math.isfinite(se):
+        return None
+    return p * (1 - p) / se**2
+
+
+def summarize(event: str, method: str, flown: Sequence[Flown], *, spent: int) -> Estimate:
+    """The estimate of ``flown`` (the estimate's own episodes); ``spent`` counts all flown."""
+    flags = [f.event for f in flown]
+    if method == "mc":
+        p, ci, se = mc_estimate(flags)
+        ess = float(len(flown))
+    else:
+        p, ci, se, ess = is_estimate(flags, [f.log_weight for f in flown])
+    return Estimate(event, method, p, ci, spent, int(sum(flags)), ess, mc_equivalent(p, se))
+
+
+def ce_update(
+    q: np.ndarray,
+    p: np.ndarray,
+    elite: Sequence[Flown],
+    *,
+    smoothing: float = SMOOTHING,
+    floor: float = FLOOR,
+) -> np.ndarray:
+    """Q_{k+1}: the elite's weighted label counts per true class, smoothed and floored.
+
+    A true class the elite never drew keeps its row of Q_k. Zero stays zero where P is zero.
+    """
+    weights = np.exp([f.log_weight for f in elite])
+    counts = np.einsum("e,eij->ij", weights, np.array([f.counts for f in elite], dtype=float))
+    new = q.copy()
+    totals = counts.sum(axis=1)
+    for i in np.flatnonzero(totals > 0):
+        new[i] = smoothing * counts[i] / totals[i] + (1 - smoothing) * q[i]
+    new = np.where(p > 0, np.maximum(new, floor), 0.0)
+    return new / new.sum(axis=1, keepdims=True)
+
+
+class EstimateStore:
+    """The episodes of estimates, in ``estimate.sqlite`` of a folder: a rerun reads them back.
+
+    A row is keyed by everything that decides the episode: navsim's code version, the
+    scenario's content hash, the agent, N, the proposal (its rows, hashed; "" for none), the
+    tilt radius and the seed. The event is not in the key: an episode is kept whole.
+    """
+
+    def __init__(self, folder: str | Path) -> None:
+        self.path = Path(folder) / "estimate.sqlite"
+        self.db = sqlite3.connect(self.path, timeout=60)  # several estimates may share it
+        self.db.execute(
+            "CREATE TABLE IF NOT EXISTS episodes (key TEXT PRIMARY KEY, record TEXT NOT NULL)"
+        )
+        self.db.commit()
+
+    def get(self, key: str) -> dict | None:
+        """The stored record of ``key``, or None."""
+        row = self.db.execute("SELECT record FROM episodes WHERE key = ?", (key,)).fetchone()
+        return None if row is None else json.loads(row[0])
+
+    def put(self, key: str, record: dict) -> None:
+        """Store one record (committed at once: an interruption loses only what is flying)."""
+        self.db.execute("INSERT OR REPLACE INTO episodes VALUES (?, ?)", (key, json.dumps(record)))
+        self.db.commit()
+
+    def close(self) -> None:
+        """Close the database."""
+        self.db.close()
+
+
+@dataclass
+class Runner:
+    """Flies batches of (tilted) episodes of one agent at one N, through a store if given.
+
+    Attributes:
+        scenario, agent, n_objects: what is flown.
+        event: the event whose indicator and closeness are kept.
+        identity: the scenario's content hash (keys the store).
+        store: where finished episodes are kept, or None.
+        jobs: worker processes (joblib); 1 flies in this process.
+        within_m: the tilt radius of every proposal.
+        on_batch: called with the number of episodes finished so far, after each batch.
+        world: a prepared world flown at every seed instead of the generated ones.
+    """
+
+    scenario: Scenario
+    agent: Agent
+    n_objects: int
+    event: str
+    identity: str = ""
+    store: EstimateStore | None = None
+    jobs: int = 1
+    within_m: float = math.inf
+    on_batch: Callable[[int], None] | None = None
+    world: World | None = None
+    flown: int = 0  # episodes run so far (read back from the store or flown)
+
+    def rows(self, q: np.ndarray) -> Tilt:
+        """The tilt drawing labels from the rows ``q`` (3, L), within ``within_m``."""
+        return Tilt(matrix=np.asarray(q, dtype=float), within_m=self.within_m)
+
+    def _key(self, tilt: Tilt | None, seed: int) -> str:
+        from navsim.study.store import code_version
+
+        proposal = ""
+        if tilt is not None:
+            parts = (tilt.matrix, tilt.range_matrices, tilt.detection)
+            proposal = "|".join(
+                "" if a is None else np.asarray(a, float).tobytes().hex() for a in parts
+            )
+            proposal += f"|{tilt.within_m!r}"
+        text = json.dumps(
+            [code_version(), self.identity, self.agent.name, self.n_objects, proposal, seed]
+        )
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def run(self, seeds: Sequence[int], tilt: Tilt | None) -> list[Flown]:
+        """Fly ``seeds`` drawing from ``tilt`` (None: the model), reading stored ones back.
+
+        Each finished episode is stored at once (an interruption loses only those in flight);
+        ``on_batch`` hears of every ``CHUNK`` episodes done.
+        """
+        out: dict[int, Flown] = {}
+        todo = []
+        for seed in seeds:
+            stored = None if self.store is None else self.store.get(self._key(tilt, seed))
+            if stored is None:
+                todo.append(seed)
+            else:
+                out[seed] = _flown(stored)
+        args = (self.scenario, self.agent, self.n_objects)
+        if self.jobs == 1:
+            results = (fly(*args, seed, self.event, tilt, self.world) for seed in todo)
+        else:
+            from joblib import Parallel, delayed
+
+            results = Parallel(n_jobs=self.jobs, return_as="generator")(
+                delayed(fly)(*args, seed, self.event, tilt, self.world) for seed in todo
+            )
+        done = len(out)
+        for seed, flown in zip(todo, results, strict=True):
+            out[seed] = flown
+            if self.store is not None:
+                self.store.put(self._key(tilt, seed), asdict(flown))
+            done += 1
+            if self.on_batch is not None and done % CHUNK == 0:
+                self.on_batch(self.flown + done)
+        self.flown += len(seeds)
+        if self.on_batch is not None and len(seeds) % CHUNK:
+            self.on_batch(self.flown)
+        return [out[seed] for seed in seeds]
+
+
+def _flown(record: dict) -> Flown:
+    return Flown(**{**record, "counts": tuple(tuple(row) for row in record["counts"])})
+
+
+def estimate(
+    runner: Runner,
+    method: str,
+    *,
+    episodes: int | None = None,
+    until_rel_halfwidth: float | None = None,
+    max_episodes: int = 100_000,
+    batch: int = 200,
+    proposal: Tilt | None = None,
+    rounds: int = 5,
+    round_episodes: int = 200,
+    elite: float = ELITE,
+    smoothing: float = SMOOTHING,
+    floor: float = FLOOR,
+    first_seed: int = 0,
+) -> Estimate:
+    """Estimate ``runner.event``'s probability by ``method`` (``METHODS``).
+
+    Args:
+        runner: flies the episodes.
+        method: "mc", "is" (with ``proposal``) or "ce".
+        episodes: the estimate's own episodes (after the cross-entropy rounds, for ce); or
+        until_rel_halfwidth: fly batches until the interval's half-width is at most this
+            fraction of the estimate (and an event was seen), or ``max_episodes``.
+        max_episodes: the most episodes of the estimate's own under ``until_rel_halfwidth``.
+        batch: episodes per batch under ``until_rel_halfwidth``.
+        proposal: the ``is`` proposal (``navsim.perception.proposal.tilt_for``).
+        rounds: the most cross-entropy rounds.
+        round_episodes: episodes per round.
+        elite: the fraction of a round that is its elite.
+        smoothing: the new proposal's weight in the next.
+        floor: the smallest proposal probability where the model's is positive.
+        first_seed: the first seed flown.
+
+    Seeds: the cross-entropy rounds fly ``round_episodes`` seeds each from ``first_seed`` on
+    (as far as they go), the estimate's own episodes the seeds after them.
+    """
+    p_rows = np.asarray(runner.agent.model.matrix, dtype=float)
+    tilt, history, first = None, [], first_seed
+    if method == "is":
+        tilt = proposal
+    if method == "ce":
+        q = p_rows.copy()
+        for k in range(rounds):
+            seeds = range(first, first + round_episodes)
+            first += round_episodes
+            flown = runner.run(seeds, runner.rows(q))
+            ranked = sorted(flown, key=lambda f: (f.closeness, f.seed))
+            n_elite = max(1, math.ceil(elite * len(ranked)))
+            level = ranked[n_elite - 1].closeness
+            # an elite member tied with the rest tells nothing about the event: only those
+            # closer than every other episode (all of the elite once it has the event) count
+            rest = ranked[n_elite].closeness if n_elite < len(ranked) else math.inf
+            chosen = [f for f in ranked[:n_elite] if f.closeness < rest or level == 0.0]
+            history.append(
+                {"round": k, "level": level, "elite": len(chosen),
+                 "events": sum(f.event for f in flown)}
+            )  # fmt: skip
+            if chosen:
+                q = ce_update(q, p_rows, chosen, smoothing=smoothing, floor=floor)
+            if level == 0.0:  # the elite all had the event: Q has found it
+                break
+        tilt = runner.rows(q)
+    own: list[Flown] = []
+    if episodes is not None:
+        own = runner.run(range(first, first + episodes), tilt)
+    else:
+        while len(own) < max_episodes:
+            size = min(batch, max_episodes - len(own))
+            own += runner.run(range(first + len(own), first + len(own) + size), tilt)
+            result = summarize(runner.event, method, own, spent=0)
+            low, high = result.ci95
+            if result.events and (high - low) / 2 <= until_rel_halfwidth * result.probability:
+                break
+    result = summarize(runner.event, method, own, spent=runner.flown)
+    result.rounds = history
+    if method == "ce":
+        result.proposal = tilt.matrix.tolist()
+    return result
+
+
+def format_estimate(result: Estimate, *, agent: str, n_objects: int) -> str:
+    """The lines ``navsim estimate`` prints."""
+    low, high = result.ci95
+    interval = "Wilson" if result.method == "mc" else "normal interval of the weighted mean"
+    lines = [
+        f"P({result.event}) for {agent} at N = {n_objects} by {result.method}: "
+        f"{result.probability:.3g}, 95% interval [{low:.3g}, {high:.3g}] ({interval})",
+        f"episodes {result.episodes:,} ({result.events:,} with the event among the estimate's "
+        f"own), effective sample size {result.ess:,.0f}",
+    ]
+    for r in result.rounds:
+        lines.append(
+            f"  cross-entropy round {r['round']}: level {r['level']:.3g}, elite {r['elite']}, "
+            f"{r['events']} with the event"
+        )
+    if result.mc_equivalent_episodes is None:
+        lines.append("plain Monte Carlo equivalent: none (no event seen, no standard error)")
+    else:
+        ratio = result.mc_equivalent_episodes / result.episodes
+        lines.append(
+            f"plain Monte Carlo would need {result.mc_equivalent_episodes:,.0f} episodes for "
+            f"the same standard error ({ratio:.3g}x the episodes used)"
+        )
+    return "\n".join(lines)
