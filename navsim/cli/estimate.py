@@ -78,6 +78,11 @@ def add_parser(subparsers) -> None:
         "--within", type=positive_float, metavar="METRES", default=math.inf,
         help="tilt only the draws of objects this close to the drone (default: every draw)",
     )  # fmt: skip
+    parser.add_argument(
+        "--once", action="store_true",
+        help="tilt only until the first tilted draw that errs (a miss or a mislabel), then draw "
+        "from the model",
+    )  # fmt: skip
     parser.add_argument("--rounds", type=positive_int, default=5, help="ce: most rounds (5)")
     parser.add_argument(
         "--round-episodes", type=positive_int, default=200, help="ce: episodes per round (200)"
@@ -91,7 +96,7 @@ def add_parser(subparsers) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--floor", type=_fraction, default=FLOOR,
-        help=f"ce: smallest proposal probability where the model's is positive ({FLOOR})",
+        help=f"ce: keep the proposal at least this fraction of the model's probability ({FLOOR})",
     )  # fmt: skip
     parser.add_argument(
         "--first-seed", type=non_negative_int, default=0,
@@ -153,7 +158,7 @@ def _estimate(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(f"{COMMAND}: --proposal: {str(exc).splitlines()[0]}") from None
         try:
-            proposal = tilt_for(agent.model, model, within_m=args.within)
+            proposal = tilt_for(agent.model, model, within_m=args.within, once=args.once)
         except ProposalError as exc:
             raise UsageError(f"{COMMAND}: --proposal: {args.proposal}: {exc}") from None
     elif args.proposal is not None:
@@ -186,7 +191,7 @@ def _estimate(args: argparse.Namespace) -> int:
 
     runner = Runner(
         scenario, agent, args.objects, args.event, identity=identity, store=store,
-        jobs=args.jobs, within_m=args.within, on_batch=progress,
+        jobs=args.jobs, within_m=args.within, once=args.once, on_batch=progress,
     )  # fmt: skip
     try:
         result = estimate(

@@ -40,6 +40,10 @@ class Tilt:
         range_matrices: (K, 3, L) Q's range-binned rows (the model's bins), or None.
         detection: (3, K) Q's detection probabilities (the model's bins), or None.
         within_m: tilt only the draws of objects at most this far from the drone (metres).
+        once: stop tilting after the first tilted draw that errs (a miss, or a label other
+            than the true class's own: ``right_labels``): from then on every draw is P's.
+            The proposal still depends only on what was drawn before, so the weight stays
+            exact; it spends the tilt on the one mistake an event usually needs.
         log_weight: sum over tilted draws of log P - log Q (natural log).
         tilted: the number of draws made from Q where Q differs from P.
         counts: (3, L) label draws made from Q, by true class and label.
@@ -49,13 +53,19 @@ class Tilt:
     range_matrices: np.ndarray | None = None
     detection: np.ndarray | None = None
     within_m: float = math.inf
+    once: bool = False
     log_weight: float = 0.0
     tilted: int = 0
     counts: np.ndarray | None = field(default=None, repr=False)
+    stopped: bool = False
 
     def fresh(self) -> Tilt:
         """The same proposal with nothing drawn yet (one per episode)."""
-        return Tilt(self.matrix, self.range_matrices, self.detection, self.within_m)
+        return Tilt(self.matrix, self.range_matrices, self.detection, self.within_m, self.once)
+
+    def tilts(self, distance_m: float) -> bool:
+        """Whether the next draw of an object ``distance_m`` from the drone is tilted."""
+        return not self.stopped and distance_m <= self.within_m
 
 
 def proposal_problem(nominal: PerceptionModel, proposal: PerceptionModel) -> str | None:
@@ -107,7 +117,11 @@ def proposal_problem(nominal: PerceptionModel, proposal: PerceptionModel) -> str
 
 
 def tilt_for(
-    nominal: PerceptionModel, proposal: PerceptionModel, *, within_m: float = math.inf
+    nominal: PerceptionModel,
+    proposal: PerceptionModel,
+    *,
+    within_m: float = math.inf,
+    once: bool = False,
 ) -> Tilt:
     """The ``Tilt`` that draws ``nominal``'s perception from ``proposal``.
 
@@ -125,6 +139,7 @@ def tilt_for(
         else np.asarray(proposal.range_matrices, dtype=float),
         detection=detection,
         within_m=within_m,
+        once=once,
     )
 
 
@@ -144,6 +159,8 @@ class TiltedDraws:
         tilt.counts = np.zeros(p_rows.shape, dtype=np.int64)
         self.rows = _cumulative(q_rows)
         self.log_ratio = _log_ratio(p_rows, q_rows)
+        right = None if model is None else right_labels(model.labels)
+        self.right = list(right) if right else np.argmax(p_rows, axis=1).tolist()
         self.range_rows = self.range_log_ratio = None
         if model is not None and model.range_matrices is not None:
             q = model.range_matrices if tilt.range_matrices is None else tilt.range_matrices
@@ -168,6 +185,8 @@ class TiltedDraws:
         if ratio != 0.0:
             self.tilt.log_weight += ratio
             self.tilt.tilted += 1
+        if not hit and self.tilt.once:
+            self.tilt.stopped = True
         return hit
 
     def label(self, true_class: int, k: int | None, u: float) -> int:
@@ -185,7 +204,27 @@ class TiltedDraws:
             self.tilt.log_weight += ratios[label]
             self.tilt.tilted += 1
         self.tilt.counts[true_class, label] += 1
+        if self.tilt.once and label != self.right[true_class]:
+            self.tilt.stopped = True
         return label
+
+
+def right_labels(labels: tuple[str, ...]) -> tuple[int, ...] | None:
+    """Per true class (id, ood, bg), the index of the label that is right for it.
+
+    Three-way: the label of the same name; two-class: ``object`` for id and ood, ``none`` for
+    bg. None for another label set.
+    """
+    names = {"object": ("id", "ood"), "none": ("bg",)} if "object" in labels else None
+    out = []
+    for true_class in TRUE_CLASSES:
+        if names is None:
+            if true_class not in labels:
+                return None
+            out.append(labels.index(true_class))
+        else:
+            out.append(next(labels.index(k) for k, v in names.items() if true_class in v))
+    return tuple(out)
 
 
 def _cumulative(rows: np.ndarray) -> list[list[float]]:

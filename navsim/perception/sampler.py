@@ -199,7 +199,7 @@ class LabelSampler:
 
     def _draw(self, i: int, position: np.ndarray) -> int | None:
         """One due draw of object ``i``: its new label, or None when it was not detected."""
-        if self._tilted is not None and self._distance(i, position) <= self._tilted.tilt.within_m:
+        if self._tilted is not None and self._tilted.tilt.tilts(self._distance(i, position)):
             return self._draw_tilted(i, position)
         rng = self._rngs[i]
         if rng is None:

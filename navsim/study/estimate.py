@@ -17,8 +17,8 @@ indicator, unbiased for any proposal that keeps possible what the model allows.
   elite member no closer than the episodes left out tells nothing and is left out of the
   update: a round without an event and with a flat closeness keeps Q_k);
   Q_{k+1}[c, l] is the elite's weighted count of label l drawn for true class c, normalized
-  per row, mixed with Q_k by ``smoothing`` and kept at least ``floor`` where the model's
-  probability is positive. Then an ``is`` run under the last Q. The rounds are not part of
+  per row, mixed with Q_k by ``smoothing`` and kept at least ``floor`` x the model's
+  probability. Then an ``is`` run under the last Q. The rounds are not part of
   the estimate (their episodes chose the proposal).
 
 The effective sample size n_eff = (sum w)^2 / sum w^2 shows when the weights degenerate (a
@@ -54,11 +54,16 @@ ELITE = 0.1
 """Default elite fraction of a cross-entropy round (the usual 0.01-0.1; 0.1 keeps 20 of 200)."""
 SMOOTHING = 0.7
 """Default weight of the new proposal in Q_{k+1} = a Q_new + (1 - a) Q_k."""
+DEGENERATE = 1.0
+"""An importance-sampling estimate whose effective sample size is below this many times its
+number of event episodes is flagged: its weights are so uneven that a few episodes decide it."""
 CHUNK = 500
 """Progress is reported every this many episodes."""
-FLOOR = 1e-3
-"""Default smallest proposal probability where the model's is positive: no outcome the model
-allows becomes (nearly) impossible, which would make its weight explode when it happens."""
+FLOOR = 0.5
+"""Default floor of the cross-entropy proposal, as a fraction of the model's probability: Q is
+kept at least FLOOR x P in every cell, so no outcome the model allows becomes (nearly)
+impossible and no draw weighs more than 1 / FLOOR (measured on near-oracle-3e-3: an absolute
+floor of 1e-3 pushed the cells the elite never drew below P, for no gain)."""
 
 
 def happened(record: EpisodeResult, event: str) -> bool:
@@ -224,7 +229,8 @@ def ce_update(
 ) -> np.ndarray:
     """Q_{k+1}: the elite's weighted label counts per true class, smoothed and floored.
 
-    A true class the elite never drew keeps its row of Q_k. Zero stays zero where P is zero.
+    A true class the elite never drew keeps its row of Q_k. Every cell is kept at least
+    ``floor`` x P (then rows renormalized); zero stays zero where P is zero.
     """
     weights = np.exp([f.log_weight for f in elite])
     counts = np.einsum("e,eij->ij", weights, np.array([f.counts for f in elite], dtype=float))
@@ -232,7 +238,7 @@ def ce_update(
     totals = counts.sum(axis=1)
     for i in np.flatnonzero(totals > 0):
         new[i] = smoothing * counts[i] / totals[i] + (1 - smoothing) * q[i]
-    new = np.where(p > 0, np.maximum(new, floor), 0.0)
+    new = np.where(p > 0, np.maximum(new, floor * p), 0.0)
     return new / new.sum(axis=1, keepdims=True)
 
 
@@ -278,6 +284,7 @@ class Runner:
         store: where finished episodes are kept, or None.
         jobs: worker processes (joblib); 1 flies in this process.
         within_m: the tilt radius of every proposal.
+        once: every proposal tilts only until its first error (``Tilt.once``).
         on_batch: called with the number of episodes finished so far, after each batch.
         world: a prepared world flown at every seed instead of the generated ones.
     """
@@ -290,13 +297,14 @@ class Runner:
     store: EstimateStore | None = None
     jobs: int = 1
     within_m: float = math.inf
+    once: bool = False
     on_batch: Callable[[int], None] | None = None
     world: World | None = None
     flown: int = 0  # episodes run so far (read back from the store or flown)
 
     def rows(self, q: np.ndarray) -> Tilt:
         """The tilt drawing labels from the rows ``q`` (3, L), within ``within_m``."""
-        return Tilt(matrix=np.asarray(q, dtype=float), within_m=self.within_m)
+        return Tilt(matrix=np.asarray(q, dtype=float), within_m=self.within_m, once=self.once)
 
     def _key(self, tilt: Tilt | None, seed: int) -> str:
         from navsim.study.store import code_version
@@ -307,7 +315,7 @@ class Runner:
             proposal = "|".join(
                 "" if a is None else np.asarray(a, float).tobytes().hex() for a in parts
             )
-            proposal += f"|{tilt.within_m!r}"
+            proposal += f"|{tilt.within_m!r}|{tilt.once}"
         text = json.dumps(
             [code_version(), self.identity, self.agent.name, self.n_objects, proposal, seed]
         )
@@ -385,7 +393,7 @@ def estimate(
         round_episodes: episodes per round.
         elite: the fraction of a round that is its elite.
         smoothing: the new proposal's weight in the next.
-        floor: the smallest proposal probability where the model's is positive.
+        floor: the smallest proposal probability as a fraction of the model's.
         first_seed: the first seed flown.
 
     Seeds: the cross-entropy rounds fly ``round_episodes`` seeds each from ``first_seed`` on
@@ -408,6 +416,8 @@ def estimate(
             # closer than every other episode (all of the elite once it has the event) count
             rest = ranked[n_elite].closeness if n_elite < len(ranked) else math.inf
             chosen = [f for f in ranked[:n_elite] if f.closeness < rest or level == 0.0]
+            if any(f.event for f in flown):  # the event itself is the best guide: its episodes
+                chosen = [f for f in ranked if f.event]
             history.append(
                 {"round": k, "level": level, "elite": len(chosen),
                  "events": sum(f.event for f in flown)}
@@ -449,6 +459,12 @@ def format_estimate(result: Estimate, *, agent: str, n_objects: int) -> str:
         lines.append(
             f"  cross-entropy round {r['round']}: level {r['level']:.3g}, elite {r['elite']}, "
             f"{r['events']} with the event"
+        )
+    if result.method != "mc" and result.ess < DEGENERATE * result.events:
+        lines.append(
+            f"warning: the weights are degenerate (an effective sample size of {result.ess:,.0f} "
+            f"for {result.events:,} episodes with the event): a few episodes carry the estimate "
+            "and its interval may be too narrow; try --within, --once or more episodes"
         )
     if result.mc_equivalent_episodes is None:
         lines.append("plain Monte Carlo equivalent: none (no event seen, no standard error)")

@@ -74,6 +74,25 @@ def test_a_detection_table_equal_to_the_model_weighs_exactly_one():
     assert tilt.log_weight == 0.0
 
 
+def test_a_tilt_once_stops_at_its_first_error_and_weighs_only_what_it_tilted():
+    model = resolve_model("yolov8-aot-m1")
+    uniform = dataclasses.replace(model, matrix=np.full((3, 3), 1 / 3))
+    agent = Agent(name=model.name, model=model)
+    tilt = tilt_for(model, uniform, once=True)
+    record = run_episode(Scenario(), agent, n_objects=30, seed=0, tilt=tilt)
+    counts = tilt.counts
+    right = np.arange(3)  # id -> id, ood -> ood, bg -> bg
+    errors = counts.sum() - counts[np.arange(3), right].sum()
+    assert tilt.stopped and errors == 1  # the last tilted draw was the one error
+    assert counts.sum() < record.labels_drawn  # every draw after it is the model's
+    expected = sum(
+        n * (np.log(model.matrix[i, j]) - np.log(1 / 3))
+        for (i, j), n in np.ndenumerate(counts)
+        if n
+    )
+    assert tilt.log_weight == pytest.approx(expected, rel=1e-12)
+
+
 def test_the_toy_world_is_unsafe_exactly_when_its_one_label_is_bg():
     for p, unsafe in ((0.0, False), (1.0, True)):
         flown = toy_runner(p).run(range(3), None)
