@@ -15,6 +15,7 @@ import numpy as np
 _WORLD = 0
 _PERCEPTION = 1
 _OBJECT = 2
+_MIXTURE = 3
 
 
 def as_generator(rng: int | np.random.Generator | None) -> np.random.Generator:
@@ -55,3 +56,8 @@ def episode_rng(seed: int, n_objects: int, agent: str) -> np.random.Generator:
 def object_rng(seed: int, n_objects: int, agent: str, index: int) -> np.random.Generator:
     """The label stream of object ``index`` as seen by ``agent``: order- and worker-independent."""
     return _generator(_sequence(seed, _OBJECT, n_objects, *name_key(agent), index))
+
+
+def mixture_rng(seed: int, n_objects: int, agent: str) -> np.random.Generator:
+    """The stream that picks an importance-sampled episode's mixture component (estimate)."""
+    return _generator(_sequence(seed, _MIXTURE, n_objects, *name_key(agent)))

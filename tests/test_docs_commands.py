@@ -55,6 +55,9 @@ RUN = {
         "navsim run --agent binary-t075 --objects 60 --seed 3 --trace t.json",
         "navsim run --agent yolov8-aot-m0 --objects 30 --seed 2 --plot episode.png",
     ],
+    "how-to/rare-events.md": [
+        "navsim estimate --agent yolov8-aot-m1 --objects 15 --event collision --episodes 20",
+    ],
     "how-to/schemas.md": [
         "navsim schema model --out model.schema.json",
         "navsim schema scenario --out scenario.schema.json",
@@ -104,6 +107,11 @@ NOT_RUN = [
         "Dask page's example",
     ),
     (r"^navsim view\b", "opens a window: needs a display"),
+    (
+        r"^navsim estimate .*(--method ce|--until-rel-halfwidth)",
+        "thousands of episodes: tests/study/test_estimate.py runs ce on a toy world with a known "
+        "answer and through the command on a small budget",
+    ),
     (
         r"^navsim render\b",
         "needs OSMesa (or a GPU) and encodes 300 frames: "

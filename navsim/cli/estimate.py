@@ -83,6 +83,11 @@ def add_parser(subparsers) -> None:
         help="tilt only until the first tilted draw that errs (a miss or a mislabel), then draw "
         "from the model",
     )  # fmt: skip
+    parser.add_argument(
+        "--defensive", type=_share, default=0.0, metavar="D",
+        help="draw each episode from D x the model + (1 - D) x the proposal, which bounds every "
+        "weight by 1 / D (default: 0, the proposal alone)",
+    )  # fmt: skip
     parser.add_argument("--rounds", type=positive_int, default=5, help="ce: most rounds (5)")
     parser.add_argument(
         "--round-episodes", type=positive_int, default=200, help="ce: episodes per round (200)"
@@ -118,6 +123,16 @@ def _fraction(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}") from None
     if not 0 < value <= 1:
         raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}")
+    return value
+
+
+def _share(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}") from None
+    if not 0 <= value < 1:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}")
     return value
 
 
@@ -191,7 +206,8 @@ def _estimate(args: argparse.Namespace) -> int:
 
     runner = Runner(
         scenario, agent, args.objects, args.event, identity=identity, store=store,
-        jobs=args.jobs, within_m=args.within, once=args.once, on_batch=progress,
+        jobs=args.jobs, within_m=args.within, once=args.once, defensive=args.defensive,
+        on_batch=progress,
     )  # fmt: skip
     try:
         result = estimate(

@@ -14,6 +14,8 @@ A draw is tilted only where Q differs from P, and optionally only for objects wi
 event, and each tilted draw adds variance to the weight). Q must be positive wherever P is (an
 outcome P allows must stay possible), and P(detected) = 1 or 0 must stay so, which keeps the
 random streams aligned: Q = P draws exactly the labels P does, with a weight of exactly 1.
+A ``nominal`` tilt draws from P but still adds up log P - log Q over the draws Q would have
+tilted, which a defensive mixture of P and Q needs for the episodes it draws from P.
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ class Tilt:
             than the true class's own: ``right_labels``): from then on every draw is P's.
             The proposal still depends only on what was drawn before, so the weight stays
             exact; it spends the tilt on the one mistake an event usually needs.
+        nominal: draw from P after all, still adding log P - log Q of the draws Q would have
+            tilted (the model's component of a defensive mixture, ``navsim.study.estimate``).
         log_weight: sum over tilted draws of log P - log Q (natural log).
         tilted: the number of draws made from Q where Q differs from P.
         counts: (3, L) label draws made from Q, by true class and label.
@@ -54,6 +58,7 @@ class Tilt:
     detection: np.ndarray | None = None
     within_m: float = math.inf
     once: bool = False
+    nominal: bool = False
     log_weight: float = 0.0
     tilted: int = 0
     counts: np.ndarray | None = field(default=None, repr=False)
@@ -62,6 +67,12 @@ class Tilt:
     def fresh(self) -> Tilt:
         """The same proposal with nothing drawn yet (one per episode)."""
         return Tilt(self.matrix, self.range_matrices, self.detection, self.within_m, self.once)
+
+    def drawing(self, *, nominal: bool) -> Tilt:
+        """A fresh copy that draws from P (``nominal``) or from Q."""
+        out = self.fresh()
+        out.nominal = nominal
+        return out
 
     def tilts(self, distance_m: float) -> bool:
         """Whether the next draw of an object ``distance_m`` from the drone is tilted."""
@@ -157,14 +168,16 @@ class TiltedDraws:
         p_rows = np.asarray(matrix, dtype=float)
         q_rows = p_rows if tilt.matrix is None else tilt.matrix
         tilt.counts = np.zeros(p_rows.shape, dtype=np.int64)
-        self.rows = _cumulative(q_rows)
+        self.rows = _cumulative(p_rows if tilt.nominal else q_rows)
         self.log_ratio = _log_ratio(p_rows, q_rows)
         right = None if model is None else right_labels(model.labels)
         self.right = list(right) if right else np.argmax(p_rows, axis=1).tolist()
         self.range_rows = self.range_log_ratio = None
         if model is not None and model.range_matrices is not None:
             q = model.range_matrices if tilt.range_matrices is None else tilt.range_matrices
-            self.range_rows = [_cumulative(m) for m in q]
+            self.range_rows = [
+                _cumulative(m) for m in (model.range_matrices if tilt.nominal else q)
+            ]
             self.range_log_ratio = [
                 _log_ratio(p, qk) for p, qk in zip(model.range_matrices, q, strict=True)
             ]
@@ -173,7 +186,7 @@ class TiltedDraws:
         if model is not None and model.detection is not None:
             p = np.asarray(model.detection, dtype=float)
             q = p if tilt.detection is None else tilt.detection
-            self.detection = q.tolist()
+            self.detection = (p if tilt.nominal else q).tolist()
             with np.errstate(divide="ignore", invalid="ignore"):
                 self.hit_log_ratio = np.where(p == q, 0.0, np.log(p) - np.log(q)).tolist()
                 self.miss_log_ratio = np.where(p == q, 0.0, np.log1p(-p) - np.log1p(-q)).tolist()

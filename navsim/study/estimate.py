@@ -43,6 +43,7 @@ from navsim.config import Scenario
 from navsim.episode import run_episode
 from navsim.perception.proposal import Tilt
 from navsim.scoring import EpisodeResult
+from navsim.seeding import mixture_rng
 from navsim.world import World
 
 EVENTS = ("unsafe", "collision", "not_completed")
@@ -122,19 +123,32 @@ def fly(
     event: str,
     tilt: Tilt | None,
     world: World | None = None,
+    defensive: float = 0.0,
 ) -> Flown:
     """Fly one episode (tilted when ``tilt`` is given) and keep what the estimate needs.
 
     ``world``: a prepared world instead of the generated one (a hand-built map).
+    ``defensive``: draw the episode from the mixture ``defensive`` P + (1 - defensive) Q (the
+    component picked from the episode's own stream), weighed P / mixture <= 1 / defensive.
     """
-    own = None if tilt is None else tilt.fresh()
+    own = None
+    if tilt is not None:
+        nominal = defensive > 0 and mixture_rng(seed, n_objects, agent.name).random() < defensive
+        own = tilt.drawing(nominal=nominal)
     record = run_episode(scenario, agent, n_objects=n_objects, seed=seed, tilt=own, world=world)
+    log_weight = 0.0
+    if own is not None:
+        log_weight = float(own.log_weight)
+        if defensive > 0:  # log of P / (d P + (1 - d) Q) = -log(d + (1 - d) Q / P)
+            log_weight = -float(
+                np.logaddexp(math.log(defensive), math.log1p(-defensive) - log_weight)
+            )
     counts = () if own is None else tuple(tuple(int(x) for x in row) for row in own.counts)
     return Flown(
         seed=seed,
         event=happened(record, event),
         closeness=closeness(record, event, scenario),
-        log_weight=0.0 if own is None else float(own.log_weight),
+        log_weight=log_weight,
         tilted=0 if own is None else own.tilted,
         counts=counts,
     )
@@ -285,6 +299,7 @@ class Runner:
         jobs: worker processes (joblib); 1 flies in this process.
         within_m: the tilt radius of every proposal.
         once: every proposal tilts only until its first error (``Tilt.once``).
+        defensive: the model's share of a defensive mixture with every proposal (0: none).
         on_batch: called with the number of episodes finished so far, after each batch.
         world: a prepared world flown at every seed instead of the generated ones.
     """
@@ -298,6 +313,7 @@ class Runner:
     jobs: int = 1
     within_m: float = math.inf
     once: bool = False
+    defensive: float = 0.0
     on_batch: Callable[[int], None] | None = None
     world: World | None = None
     flown: int = 0  # episodes run so far (read back from the store or flown)
@@ -315,7 +331,7 @@ class Runner:
             proposal = "|".join(
                 "" if a is None else np.asarray(a, float).tobytes().hex() for a in parts
             )
-            proposal += f"|{tilt.within_m!r}|{tilt.once}"
+            proposal += f"|{tilt.within_m!r}|{tilt.once}|{self.defensive!r}"
         text = json.dumps(
             [code_version(), self.identity, self.agent.name, self.n_objects, proposal, seed]
         )
@@ -337,12 +353,15 @@ class Runner:
                 out[seed] = _flown(stored)
         args = (self.scenario, self.agent, self.n_objects)
         if self.jobs == 1:
-            results = (fly(*args, seed, self.event, tilt, self.world) for seed in todo)
+            results = (
+                fly(*args, seed, self.event, tilt, self.world, self.defensive) for seed in todo
+            )
         else:
             from joblib import Parallel, delayed
 
             results = Parallel(n_jobs=self.jobs, return_as="generator")(
-                delayed(fly)(*args, seed, self.event, tilt, self.world) for seed in todo
+                delayed(fly)(*args, seed, self.event, tilt, self.world, self.defensive)
+                for seed in todo
             )
         done = len(out)
         for seed, flown in zip(todo, results, strict=True):

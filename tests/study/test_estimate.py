@@ -123,6 +123,23 @@ def test_importance_sampling_recovers_the_known_probability(method):
     assert result.mc_equivalent_episodes > 10 * result.episodes
 
 
+def test_a_defensive_mixture_bounds_every_weight_and_recovers_the_probability():
+    p, share = 0.01, 0.3
+    runner = toy_runner(p)
+    runner.defensive = share
+    proposal = tilt_for(runner.agent.model, toy_model(0.5, "q"))
+    result = estimate(runner, "is", episodes=400, proposal=proposal)
+    low, high = result.ci95
+    assert low <= p <= high, result
+    flown = runner.run(range(400), proposal)  # read back: the estimate's own episodes
+    weights = np.exp([f.log_weight for f in flown])
+    assert weights.max() <= 1 / share
+    # either component: P / (share P + (1 - share) Q) for the one draw, whichever drew it
+    for f in flown:
+        pq = (p, 0.5) if f.event else (1 - p, 0.5)
+        assert np.exp(f.log_weight) == pytest.approx(pq[0] / (share * pq[0] + (1 - share) * pq[1]))
+
+
 def test_the_intervals_cover_95_percent():
     """Bernoulli(p) events drawn under Q = Bernoulli(q), weighed p/q or (1-p)/(1-q)."""
     rng = np.random.default_rng(7)
