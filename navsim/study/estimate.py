@@ -35,16 +35,18 @@ import sqlite3
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from navsim.agents import Agent
-from navsim.config import Scenario
-from navsim.episode import run_episode
-from navsim.perception.proposal import Tilt
-from navsim.scoring import EpisodeResult
 from navsim.seeding import mixture_rng
-from navsim.world import World
+
+if TYPE_CHECKING:  # the episode's modules (MuJoCo among them) load only where one flies
+    from navsim.agents import Agent
+    from navsim.config import Scenario
+    from navsim.perception.proposal import Tilt
+    from navsim.scoring import EpisodeResult
+    from navsim.world import World
 
 EVENTS = ("unsafe", "collision", "not_completed")
 METHODS = ("mc", "is", "ce")
@@ -131,6 +133,8 @@ def fly(
     ``defensive``: draw the episode from the mixture ``defensive`` P + (1 - defensive) Q (the
     component picked from the episode's own stream), weighed P / mixture <= 1 / defensive.
     """
+    from navsim.episode import run_episode
+
     own = None
     if tilt is not None:
         nominal = defensive > 0 and mixture_rng(seed, n_objects, agent.name).random() < defensive
@@ -320,6 +324,8 @@ class Runner:
 
     def rows(self, q: np.ndarray) -> Tilt:
         """The tilt drawing labels from the rows ``q`` (3, L), within ``within_m``."""
+        from navsim.perception.proposal import Tilt
+
         return Tilt(matrix=np.asarray(q, dtype=float), within_m=self.within_m, once=self.once)
 
     def _key(self, tilt: Tilt | None, seed: int) -> str:

@@ -308,6 +308,7 @@ OBJECTS_COMMANDS = {
     ("view",): [],
     ("compare",): ["{store}"],
     ("robustness",): ["{store}", "--agents", "oracle,binary-t075"],
+    ("estimate",): ["--agent", "oracle", "--event", "unsafe", "--episodes", "5", "--out={tmp}/o"],
 }
 WORK_REFUSAL = "N = 1,000,000,000 objects is more than the 100,000 checked"
 
