@@ -8,9 +8,9 @@ For each case (a model of benchmarks/models/, N = 15, the event unsafe) it runs,
 - the brute-force reference: plain Monte Carlo over seeds 0 .. REFERENCE - 1, enough episodes
   for about +-20% at the rate expected (96 / p: the 95% half-width of a rate p from n
   episodes is 1.96 sqrt(p (1 - p) / n));
-- the cross-entropy method with the measured settings (``CE``) on seeds from 1,000,000 on, so
-  its worlds are not the reference's; and, to show why those settings, the same with every
-  draw tilted (``CE_ALL_DRAWS``).
+- the cross-entropy method with the chosen settings (``CE``) on seeds from 4,000,000 on, so
+  its worlds are neither the reference's nor those the settings were chosen on; and, to show
+  what they change, the same with every draw tilted from the model alone (``CE_ALL_DRAWS``).
 
 It prints, per estimate, the probability and its interval, whether the reference lies in it,
 the episodes used and the plain Monte Carlo equivalent of its standard error, and writes them
@@ -39,10 +39,14 @@ CASES = [
     {"model": "near-oracle-3e-3", "objects": 15, "event": "unsafe", "reference": 15_000},
     {"model": "near-oracle-3e-4", "objects": 15, "event": "unsafe", "reference": 100_000},
 ]
+# --once --defensive 0.3: the settings chosen by trying --within (12 to 26 m), --once and
+# --defensive on near-oracle-3e-3 on seeds from 1,000,000 and 3,000,000 (the defensive mixture
+# bounds every weight by 1 / 0.3, which the distance gate alone did not keep from degenerating
+# on fresh seeds); the estimates here fly seeds none of those tries used
 CE = ["--method", "ce", "--rounds", "5", "--round-episodes", "200", "--episodes", "2000",
-      "--within", "22", "--once", "--first-seed", "1000000"]  # fmt: skip
+      "--once", "--defensive", "0.3", "--first-seed", "4000000"]  # fmt: skip
 CE_ALL_DRAWS = ["--method", "ce", "--rounds", "5", "--round-episodes", "200", "--episodes",
-                "2000", "--first-seed", "1000000"]  # fmt: skip
+                "2000", "--first-seed", "2000000"]  # fmt: skip
 TARGET_COST_RATIO = 1.1
 
 
