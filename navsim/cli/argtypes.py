@@ -113,3 +113,37 @@ def int_list(text: str) -> list[int]:
     if not values or any(v < 0 for v in values):
         raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
     return values
+
+
+def scenario_and_agent(command: str, scenario_file: str | None, ref: str) -> tuple:
+    """The scenario of ``--scenario`` (default: the built-in one), its file, and ``--agent``.
+
+    ``ref`` is an agent of the scenario file or a perception model (name or path); the agent's
+    model must cover the sensing range. Returns (scenario, the loaded file or None, agent).
+
+    Raises:
+        UsageError: ``COMMAND: ...`` for a bad file, agent or model (a model file's every
+            problem on a line of its own).
+    """
+    from navsim.agents import resolve_agent
+    from navsim.config import Scenario
+    from navsim.perception.model import range_coverage_problem
+
+    scenario, spec, agents = Scenario(), None, {}
+    if scenario_file:
+        from navsim.study.scenario import ScenarioError, load_scenario
+
+        try:
+            spec = load_scenario(scenario_file)
+        except ScenarioError as exc:
+            raise UsageError(f"{command}: {exc}") from None
+        scenario, agents = spec.scenario, spec.agents
+    try:
+        agent = agents.get(ref) or resolve_agent(ref)
+    except ValueError as exc:
+        raise UsageError(f"{command}: --agent: {exc}") from None  # a line per problem
+    sensor = scenario.perception if agent.perception is None else agent.perception
+    problem = range_coverage_problem(agent.model, sensor.range_m)
+    if problem is not None:
+        raise UsageError(f"{command}: --agent: {problem}")
+    return scenario, spec, agent

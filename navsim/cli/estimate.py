@@ -20,6 +20,7 @@ from navsim.cli.argtypes import (
     non_negative_int,
     positive_float,
     positive_int,
+    scenario_and_agent,
 )
 
 COMMAND = "navsim estimate"
@@ -116,53 +117,36 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(handler=_estimate)
 
 
-def _fraction(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}") from None
-    if not 0 < value <= 1:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}")
-    return value
+def _in_unit(*, zero: bool, one: bool):
+    """An argument type: a number in the unit interval, with or without its ends."""
+    words = f"{'[' if zero else '('}0, 1{']' if one else ')'}"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not ((0 <= value if zero else 0 < value) and (value <= 1 if one else value < 1)):
+            raise argparse.ArgumentTypeError(f"expected a number in {words}, got {text!r}")
+        return value
+
+    return parse
 
 
-def _share(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}") from None
-    if not 0 <= value < 1:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}")
-    return value
+_fraction = _in_unit(zero=False, one=True)
+_share = _in_unit(zero=True, one=False)
 
 
 def _estimate(args: argparse.Namespace) -> int:
     from navsim.agents import resolve_agent
-    from navsim.config import Scenario
-    from navsim.perception.model import range_coverage_problem
     from navsim.perception.proposal import ProposalError, proposal_problem, tilt_for
     from navsim.study.estimate import EstimateStore, Runner, estimate, format_estimate
+    from navsim.study.scenario import content_hash_of
 
-    scenario, agents, identity = Scenario(), {}, ""
-    if args.scenario:
-        from navsim.study.scenario import ScenarioError, load_scenario
-
-        try:
-            spec = load_scenario(args.scenario)
-        except ScenarioError as exc:
-            raise UsageError(f"{COMMAND}: {exc}") from None
-        scenario, agents, identity = spec.scenario, spec.agents, spec.content_hash
-    try:
-        agent = agents.get(args.agent) or resolve_agent(args.agent)
-    except ValueError as exc:
-        raise UsageError(f"{COMMAND}: --agent: {str(exc).splitlines()[0]}") from None
-    sensor = scenario.perception if agent.perception is None else agent.perception
-    problem = range_coverage_problem(agent.model, sensor.range_m)
-    if problem is not None:
-        raise UsageError(f"{COMMAND}: --agent: {problem}")
-    if not identity:
-        from navsim.study.scenario import content_hash_of
-
+    scenario, spec, agent = scenario_and_agent(COMMAND, args.scenario, args.agent)
+    if spec is not None:
+        identity = spec.content_hash
+    else:
         identity = content_hash_of(scenario, {agent.name: agent})
     proposal = None
     if args.method == "is":

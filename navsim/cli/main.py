@@ -22,6 +22,7 @@ from navsim.cli.argtypes import (
     non_negative_int,
     positive_float,
     positive_int,
+    scenario_and_agent,
 )
 from navsim.cli.interrupts import ignore_interrupts
 
@@ -74,11 +75,8 @@ def _add_run(subparsers) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from navsim.agents import resolve_agent
     from navsim.cli.outputs import check_output_file
-    from navsim.config import Scenario
     from navsim.episode import Trace, generated_world, run_episode
-    from navsim.perception.model import range_coverage_problem
 
     if args.trace:
         check_output(check_output_file, "navsim run: --trace", args.trace, (".json",))
@@ -86,23 +84,7 @@ def _run(args: argparse.Namespace) -> int:
         from navsim.figures.episode import FORMATS
 
         check_output(check_output_file, "navsim run: --plot", args.plot, FORMATS)
-    scenario, scenario_agents = Scenario(), {}
-    if args.scenario:
-        from navsim.study.scenario import ScenarioError, load_scenario
-
-        try:
-            spec = load_scenario(args.scenario)
-        except ScenarioError as exc:
-            raise UsageError(f"navsim run: {exc}") from None
-        scenario, scenario_agents = spec.scenario, spec.agents
-    try:
-        agent = scenario_agents.get(args.agent) or resolve_agent(args.agent)
-    except ValueError as exc:
-        raise UsageError(f"navsim run: --agent: {exc}") from None
-    sensor = scenario.perception if agent.perception is None else agent.perception
-    problem = range_coverage_problem(agent.model, sensor.range_m)
-    if problem is not None:
-        raise UsageError(f"navsim run: --agent: {problem}")
+    scenario, _, agent = scenario_and_agent("navsim run", args.scenario, args.agent)
     check_work("run", scenario, [args.objects], workers=1, allow=args.allow_large,
                source=args.scenario or "default scenario")  # fmt: skip
     from navsim.kernels import announce

@@ -201,9 +201,7 @@ class LabelSampler:
         """One due draw of object ``i``: its new label, or None when it was not detected."""
         if self._tilted is not None and self._tilted.tilt.tilts(self._distance(i, position)):
             return self._draw_tilted(i, position)
-        rng = self._rngs[i]
-        if rng is None:
-            rng = self._rngs[i] = object_rng(self._seed, len(self.labels), self._agent, int(i))
+        rng = self._stream(i)
         true_class = self._class_list[i]
         distance = None
         if self._detection is not None:
@@ -216,11 +214,8 @@ class LabelSampler:
                 self.misses[i] += 1
                 return None
         self.draws += 1
-        keep = self._keep
-        if keep > 0.0:
-            current = int(self.labels[i])
-            if current != UNSEEN and (keep >= 1.0 or rng.random() < keep):
-                return current
+        if self._kept(i, rng):
+            return int(self.labels[i])
         if self._range_rows is None:
             row = self._rows[true_class]
         else:
@@ -239,9 +234,7 @@ class LabelSampler:
         The same numbers of the object's stream in the same order, so Q = P draws as P does.
         """
         tilted = self._tilted
-        rng = self._rngs[i]
-        if rng is None:
-            rng = self._rngs[i] = object_rng(self._seed, len(self.labels), self._agent, int(i))
+        rng = self._stream(i)
         true_class = self._class_list[i]
         if self._detection is not None:
             k = 0
@@ -253,15 +246,29 @@ class LabelSampler:
                 self.misses[i] += 1
                 return None
         self.draws += 1
-        keep = self._keep
-        if keep > 0.0:
-            current = int(self.labels[i])
-            if current != UNSEEN and (keep >= 1.0 or rng.random() < keep):
-                return current
+        if self._kept(i, rng):
+            return int(self.labels[i])
         k = None
         if self._range_rows is not None:
             k = range_bin(self._range_bins, self._distance(i, position))
         return tilted.label(true_class, k, rng.random())
+
+    def _stream(self, i: int) -> np.random.Generator:
+        """Object ``i``'s own stream, made at its first draw."""
+        rng = self._rngs[i]
+        if rng is None:
+            rng = self._rngs[i] = object_rng(self._seed, len(self.labels), self._agent, int(i))
+        return rng
+
+    def _kept(self, i: int, rng: np.random.Generator) -> bool:
+        """Whether object ``i`` keeps its label at this draw (``redraw_keep_probability``).
+
+        Draws a number only when 0 < k < 1 and the object has a label.
+        """
+        keep = self._keep
+        if keep <= 0.0 or int(self.labels[i]) == UNSEEN:
+            return False
+        return keep >= 1.0 or rng.random() < keep
 
     def _distance(self, i: int, position: np.ndarray) -> float:
         offset = self._centres[i] - position
