@@ -313,10 +313,9 @@ def _list(items: dict, description: str, length: int | None = None) -> dict:
     return node
 
 
-def _per_class(node: dict, description: str, *, required: bool = True) -> dict:
-    """A table with one ``node`` per true class (id, ood, bg)."""
-    required_classes = TRUE_CLASSES if required else ()
-    return schema.table({c: node for c in TRUE_CLASSES}, description, required=required_classes)
+def _per_class(node: dict, description: str) -> dict:
+    """A table with one ``node`` per true class (id, ood, bg), each required."""
+    return schema.table({c: node for c in TRUE_CLASSES}, description, required=TRUE_CLASSES)
 
 
 def _edges() -> dict:
@@ -405,9 +404,8 @@ def detection_schema() -> dict:
     properties = {"range_bins_m": _edges(), **{c: {"description": one} for c in TRUE_CLASSES}}
     properties["interval95"] = {"description": "per true class, the 95% interval"}
     node = schema.table(properties, described, required=TRUE_CLASSES)
-    branches = {key: value for key, value in binned.items() if key != "description"}
     node["if"] = {"required": ["range_bins_m"]}
-    node["then"] = {"properties": branches["properties"]}
+    node["then"] = {"properties": binned["properties"]}
     node["else"] = {"properties": single["properties"]}
     return node
 

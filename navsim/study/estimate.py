@@ -90,8 +90,8 @@ def closeness(record: EpisodeResult, event: str, scenario: Scenario) -> float:
         margin = record.min_zone_margin_m
         return math.inf if margin is None else max(float(margin), 1e-12)
     if event == "collision":
-        gaps = [d for d in (record.min_dist_id_m, record.min_dist_ood_m, record.min_dist_bg_m)]
-        gaps = [d - scenario.drone.radius_m for d in gaps if d is not None]
+        found = (record.min_dist_id_m, record.min_dist_ood_m, record.min_dist_bg_m)
+        gaps = [d - scenario.drone.radius_m for d in found if d is not None]
         return max(min(gaps), 1e-12) if gaps else math.inf
     return max(scenario.scoring.time_limit_s - float(record.time_s), 1e-12)
 

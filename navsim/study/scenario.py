@@ -66,6 +66,10 @@ SECTIONS: dict[str, type] = {
     "planner": PlannerConfig,
     "scoring": ScoringConfig,
 }
+DEFAULT_OBJECTS = (15, 30, 60)
+"""The N values of a scenario file whose [sweep] gives none."""
+DEFAULT_SEEDS = 10
+"""The seed count of a scenario file whose [sweep] gives none."""
 BASE_VARIANT = "base"
 """The name of the scenario as its file gives it, among its ``[sweep.vary]`` variants."""
 VARY_MODES = ("grid", "one-at-a-time")
@@ -213,13 +217,13 @@ def scenario_schema() -> dict:
                 "minItems": 1,
                 "uniqueItems": True,
                 "description": "a non-empty list of distinct integers >= 0 (the N values)",
-                "default": [15, 30, 60],
+                "default": list(DEFAULT_OBJECTS),
             },
             "seeds": {
                 "type": "integer",
                 "minimum": 1,
                 "description": "an integer >= 1 (seeds 0 .. seeds-1)",
-                "default": 10,
+                "default": DEFAULT_SEEDS,
             },
             "baseline": schema.string("the agent relative times are measured against"),
             "compare_to": {
@@ -403,8 +407,8 @@ def _parse(path: Path, text: str, data: dict) -> ScenarioFile:
         fail(_field_of(str(exc)), str(exc))
 
     sweep = data.get("sweep", {})
-    objects = sweep.get("objects", [15, 30, 60])
-    seeds = sweep.get("seeds", 10)
+    objects = sweep.get("objects", list(DEFAULT_OBJECTS))
+    seeds = sweep.get("seeds", DEFAULT_SEEDS)
     agents = {}
     for agent_name, entry in data["agents"].items():
         agents[agent_name] = _agent(

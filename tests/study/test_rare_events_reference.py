@@ -6,6 +6,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 VALIDATION = ROOT / "results" / "reference" / "rare-events" / "validation.json"
 PAGE = ROOT / "docs" / "how-to" / "rare-events.md"
+README = ROOT / "README.md"
 
 
 def test_the_page_quotes_the_validation_file():
@@ -24,3 +25,9 @@ def test_the_page_quotes_the_validation_file():
             assert f"{estimate['fewer_than_mc']:.2g}x the episodes" in page
     assert f"{data['weighted_cost_ratio']:.2f}x the median wall time" in page
     assert data["weighted_cost_ratio"] <= 1.1
+
+
+def test_the_readme_quotes_the_savings_of_the_chosen_settings():
+    data = json.loads(VALIDATION.read_text())
+    savings = sorted(case["estimates"]["ce"]["fewer_than_mc"] for case in data["cases"])
+    assert f"so far {savings[0]:.2g}-{savings[-1]:.2g}x fewer episodes" in README.read_text()
