@@ -8,6 +8,13 @@ exactly at three times the cost. MuJoCo adds the contacts. Object geoms are stat
 the world body; background geoms have no collision bits, so only id/ood objects can be hit,
 and sit in their own geom group, so that line-of-sight rays can leave them out.
 
+A control step's sub-steps run in one compiled call (``_substeps``): MuJoCo's own C ``mj_step``,
+called from numba on the bindings' model and data (``step_function_address``), with the state
+read back after each sub-step and a contact sensor on the drone saying when its contacts begin.
+The Python loop over ``mujoco.mj_step`` gives the same states bit for bit and stays as the
+fallback: with ``Physics(..., compiled=False)``, where the C library cannot be found, and under
+RK4 (whose contacts come from its last stage, after the sensors are computed).
+
 MuJoCo's sleeping is enabled: the static object geoms are then placed once, when the model is
 made, instead of at every step (the drone's own tree never sleeps, so its motion is unchanged).
 
@@ -22,11 +29,18 @@ state (position, velocity, time) carries over to the new model unchanged.
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import weakref
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
+import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from navsim.config import DroneConfig
 from navsim.world import BG, ID, OOD, World
@@ -48,6 +62,11 @@ OBSTACLE_GEOM_GROUP = 0
 BG_GEOM_GROUP = 1
 """MuJoCo geom group of the bg objects, left out of line-of-sight rays (they occlude nothing).
 Groups 0-2 are drawn by MuJoCo's default visual options, so renders are unchanged."""
+
+TOUCH_SENSOR = "drone_touch"
+"""Name of the drone's contact sensor: its one value is the number of contacts the drone is in
+(``mjSENS_CONTACT`` with the ``found`` field), computed within each ``mj_step`` as the contacts
+are (so it is nonzero exactly when ``data.ncon`` is after that step)."""
 
 CLASS_RGBA = {
     ID: (0.20, 0.45, 0.85, 1.0),
@@ -98,6 +117,14 @@ def build_model(
             name=f"force_{name}", target=f"slide_{name}", trntype=mujoco.mjtTrn.mjTRN_JOINT
         )
         actuator.gainprm[0] = DRONE_MASS_KG
+    touch = spec.add_sensor(
+        name=TOUCH_SENSOR,
+        type=mujoco.mjtSensor.mjSENS_CONTACT,
+        objtype=mujoco.mjtObj.mjOBJ_GEOM,
+        objname="drone",
+    )
+    touch.intprm[0] = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)  # report: found
+    touch.intprm[2] = 1  # one slot: the count of the drone's contacts
     indices = np.arange(world.n_objects) if objects is None else np.asarray(objects, dtype=int)
     centres, radii = world.centres_m[indices].tolist(), world.radii_m[indices].tolist()
     classes = world.classes[indices].tolist()
@@ -114,6 +141,59 @@ def build_model(
             rgba=list(CLASS_RGBA[cls]),
         )
     return spec.compile()
+
+
+@functools.cache
+def step_function_address() -> int | None:
+    """The address of ``mj_step`` in the MuJoCo C library the bindings loaded, or None.
+
+    The library ships inside the ``mujoco`` package; opening it again by its path returns the
+    handle already loaded, so the function is the one ``mujoco.mj_step`` calls.
+    """
+    folder = Path(mujoco.__file__).parent
+    for path in sorted(folder.glob("libmujoco.so*")) + sorted(folder.glob("libmujoco*.dylib")):
+        try:
+            library = ctypes.CDLL(str(path))
+        except OSError:
+            continue
+        return ctypes.cast(library.mj_step, ctypes.c_void_p).value
+    return None
+
+
+@intrinsic
+def _mj_step(typingctx, function, model, data):
+    """Call ``void mj_step(const mjModel*, mjData*)`` at address ``function`` (all three ints)."""
+    signature = types.void(types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, sig, args):
+        address, model_pointer, data_pointer = args
+        pointer = ir.IntType(8).as_pointer()
+        function_type = ir.FunctionType(ir.VoidType(), [pointer, pointer])
+        callee = builder.inttoptr(address, function_type.as_pointer())
+        builder.call(
+            callee,
+            [builder.inttoptr(model_pointer, pointer), builder.inttoptr(data_pointer, pointer)],
+        )
+        return context.get_dummy_value()
+
+    return signature, codegen
+
+
+@numba.njit(cache=True)
+def _substeps(function, model, data, qpos, qvel, touch, positions, velocities):
+    """Step MuJoCo ``len(positions)`` times, recording qpos and qvel after each step.
+
+    Stops after the first step whose contacts include the drone (``touch``: the contact
+    sensor's value, a view of ``data.sensordata``) and returns its index; -1 without one.
+    """
+    for k in range(positions.shape[0]):
+        _mj_step(function, model, data)
+        for axis in range(3):
+            positions[k, axis] = qpos[axis]
+            velocities[k, axis] = qvel[axis]
+        if touch[0] > 0.0:
+            return k
+    return -1
 
 
 @dataclass
@@ -154,9 +234,23 @@ class Physics:
         drone: the drone.
         window_m: None for one model of every object; else the radius of the window of id/ood
             objects the model holds about the drone (see the module docstring).
+        compiled: step through the compiled sub-step loop where MuJoCo's C library is found
+            and the integrator is Euler (the same states and contacts as the Python loop, bit
+            for bit); False: always the Python loop.
     """
 
-    def __init__(self, world: World, drone: DroneConfig, *, window_m: float | None = None) -> None:
+    def __init__(
+        self,
+        world: World,
+        drone: DroneConfig,
+        *,
+        window_m: float | None = None,
+        compiled: bool = True,
+    ) -> None:
+        # the sensor is computed at a step's start, where Euler's contacts are detected too;
+        # RK4's are those of its last stage, so RK4 steps through the Python loop
+        euler = drone.integrator == "euler"
+        self._step_function = step_function_address() if compiled and euler else None
         self._world = world
         self._drone = drone
         self._window_m = window_m
@@ -193,6 +287,8 @@ class Physics:
         )
         self.data = mujoco.MjData(self.model)
         self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
+        touch = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, TOUCH_SENSOR)
+        self._touch = self.data.sensordata[self.model.sensor_adr[touch] :][:1]
         self._drone_geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "drone")
         self._geom_object = np.full(self.model.ngeom, -1, dtype=np.int64)
         for i in range(world.n_objects) if objects is None else objects.tolist():
@@ -237,24 +333,35 @@ class Physics:
         if self._window_m is not None:
             self._keep_in_window(np.asarray(accel_mps2, dtype=float))
         model, data = self.model, self.data
-        qpos, qvel = self._qpos, self._qvel
         positions, velocities = self._positions, self._velocities
         self._ctrl[:] = accel_mps2
+        if self._step_function is not None:
+            touched = _substeps(self._step_function, model._address, data._address, self._qpos,
+                                self._qvel, self._touch, positions, velocities)  # fmt: skip
+        else:
+            touched = self._python_substeps()
+        if touched >= 0:
+            obj = self._touched_object()
+            if obj < 0:  # the model holds the drone and object geoms only
+                raise RuntimeError("MuJoCo reported a contact of the drone with no object")
+            state = touched - self._contact_lag
+            return StepRecord(
+                positions[: state + 1].copy(), velocities[: state + 1].copy(), state, obj
+            )
+        return StepRecord(positions.copy(), velocities.copy(), -1, -1)
+
+    def _python_substeps(self) -> int:
+        """``_substeps`` through the bindings: the first step in contact (-1: none)."""
+        model, data = self.model, self.data
+        qpos, qvel = self._qpos, self._qvel
+        positions, velocities = self._positions, self._velocities
         for k in range(self.substeps):
             mujoco.mj_step(model, data)
             positions[k] = qpos
             velocities[k] = qvel
             if data.ncon:
-                obj = self._touched_object()
-                if obj >= 0:
-                    state = k - self._contact_lag
-                    return StepRecord(
-                        self._positions[: state + 1].copy(),
-                        self._velocities[: state + 1].copy(),
-                        state,
-                        obj,
-                    )
-        return StepRecord(self._positions.copy(), self._velocities.copy(), -1, -1)
+                return k
+        return -1
 
     def _keep_in_window(self, accel: np.ndarray) -> None:
         """Recentre the window unless the whole coming step stays within W - r of its centre.

@@ -120,3 +120,33 @@ def test_worlds_of_many_objects_are_flown_in_a_window():
 def test_a_window_too_small_for_one_step_is_refused():
     with pytest.raises(ValueError, match="too small"):
         Physics(make_world([]), DroneConfig(), window_m=1.0)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])  # rk4: both the Python loop
+def test_the_compiled_substeps_give_the_python_loops_states_and_contacts(integrator):
+    """MuJoCo's C mj_step called from the compiled loop, against mujoco.mj_step from Python."""
+    from navsim.physics import step_function_address
+
+    assert step_function_address() is not None  # the library the bindings ship is found
+    drone = DroneConfig(integrator=integrator)
+    world = dense_world(300, (60.0, 60.0, 20.0), 7)
+    rng = np.random.default_rng(5)
+    contacts = steps = 0
+    for _ in range(20):
+        start = rng.uniform(5.0, 55.0, 3) * np.array([1.0, 1.0, 1 / 3])
+        compiled, python = Physics(world, drone), Physics(world, drone, compiled=False)
+        for physics in (compiled, python):
+            physics.reset(start)
+        for _ in range(150):
+            accel = rng.uniform(-2.5, 2.5, 3)
+            a, b = compiled.step(accel), python.step(accel)
+            steps += 1
+            np.testing.assert_array_equal(a.positions_m, b.positions_m)
+            np.testing.assert_array_equal(a.velocities_mps, b.velocities_mps)
+            assert (a.contact_substep, a.contact_object) == (b.contact_substep, b.contact_object)
+            np.testing.assert_array_equal(compiled.data.qpos, python.data.qpos)
+            assert compiled.data.ncon == python.data.ncon
+            if a.contact_object >= 0:
+                contacts += 1
+                break
+    assert contacts >= 5 and steps >= 500  # the comparison had teeth
