@@ -32,6 +32,10 @@ detection (only when P(detected) < 1 in that class and bin), the keep decision (
 0 < k < 1 and the object has a label), then the label (unless kept). With every option at its
 default no extra number is drawn, so episodes are bit-identical to the paper's sampler; a
 detection table of ones is the same as none.
+
+An object's numbers are taken from its stream ``UNIFORMS_AHEAD`` at a time (the same sequence
+as one call each), so that the sensor without a field of view, occlusion or a proposal perceives
+in one compiled call (``_perceive``); the other sensors draw the same numbers in Python.
 """
 
 from __future__ import annotations
@@ -52,6 +56,12 @@ from navsim.world import World
 UNSEEN = -1
 """Belief label of an object that has never been in range."""
 
+UNIFORMS_AHEAD = 16
+"""Numbers taken from an object's stream at a time (a speed choice: the sequence is the same)."""
+
+_PER_DRAW = 3
+"""The most numbers one due draw takes: the detection, the keep decision, the label."""
+
 _NONE = np.empty(0, dtype=np.int64)
 _NONE.setflags(write=False)
 
@@ -69,6 +79,8 @@ class LabelSampler:
             neither, the paper's sensor).
         tilt: draw from this proposal instead and fill in its weight
             (``navsim.perception.proposal``); None (default) draws from the model.
+        compiled: perceive in one compiled call where the sensor allows (no field of view,
+            occlusion or proposal); False: in Python, the same draws.
 
     Attributes:
         labels: (n,) the believed label index per object, or UNSEEN.
@@ -92,6 +104,7 @@ class LabelSampler:
         agent: str,
         model: PerceptionModel | None = None,
         tilt: Tilt | None = None,
+        compiled: bool = True,
     ) -> None:
         self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
         self._radii = np.asarray(world.radii_m, dtype=np.float64)
@@ -140,6 +153,11 @@ class LabelSampler:
         self.labels = np.full(n, UNSEEN, dtype=np.int64)
         self._last_draw_m = np.full((n, 3), np.nan)
         self._rngs: list[np.random.Generator | None] = [None] * n
+        self._uniforms = np.empty((n, UNIFORMS_AHEAD))
+        self._used = np.full(n, UNIFORMS_AHEAD, dtype=np.int64)  # numbers used of each row
+        self._compiled = compiled and self._in_sight is None and self._tilted is None
+        if self._compiled:
+            self._tables = _kernel_tables(world, self._cumulative, model)
         self.draws = 0
         self.changes = 0
         self.misses = np.zeros(n, dtype=np.int64)
@@ -156,6 +174,8 @@ class LabelSampler:
         """
         config = self._config
         position = np.asarray(position_m, dtype=np.float64)
+        if self._compiled:
+            return self._perceive_compiled(position)
         near, in_range, due = _visibility(
             position,
             self._centres,
@@ -197,11 +217,48 @@ class LabelSampler:
         self.changes += len(changed)
         return np.array(changed, dtype=np.int64)
 
+    def _perceive_compiled(self, position: np.ndarray) -> np.ndarray:
+        """``perceive`` in one compiled call, its objects' numbers taken ahead where short."""
+        config = self._config
+        while True:
+            short, changed, drawn, missed, draws = _perceive(
+                position, self._centres, self._reach_m, self._widest_m, self._last_draw_m,
+                self._index.arrays, config.range_m, config.redraw_distance_m, self._cos_redraw,
+                self._tables, self._keep, config.remember_out_of_range, self.labels,
+                self._uniforms, self._used, self.misses,
+            )  # fmt: skip
+            if not short.size:
+                break
+            for i in short.tolist():  # nothing was changed: take their numbers, then again
+                self._take_ahead(i)
+        self.draws += draws
+        self.changes += changed.size
+        self.drawn = drawn if drawn.size else _NONE
+        self.missed = missed if missed.size else _NONE
+        return changed if changed.size else _NONE
+
+    def _take_ahead(self, i: int) -> None:
+        """Refill object ``i``'s row: its unused numbers first, then the next from its stream."""
+        used = int(self._used[i])
+        row = self._uniforms[i]
+        left = UNIFORMS_AHEAD - used
+        row[:left] = row[used:]
+        row[left:] = self._stream(i).random(used)
+        self._used[i] = 0
+
+    def _uniform(self, i: int) -> float:
+        """Object ``i``'s next number in [0, 1), as its stream gives them."""
+        used = int(self._used[i])
+        if used == UNIFORMS_AHEAD:
+            self._take_ahead(i)
+            used = 0
+        self._used[i] = used + 1
+        return float(self._uniforms[i, used])
+
     def _draw(self, i: int, position: np.ndarray) -> int | None:
         """One due draw of object ``i``: its new label, or None when it was not detected."""
         if self._tilted is not None and self._tilted.tilt.tilts(self._distance(i, position)):
             return self._draw_tilted(i, position)
-        rng = self._stream(i)
         true_class = self._class_list[i]
         distance = None
         if self._detection is not None:
@@ -210,11 +267,11 @@ class LabelSampler:
                 distance = self._distance(i, position)
                 k = range_bin(self._detection_bins, distance)
             detected = self._detection[true_class][k]
-            if detected < 1.0 and not rng.random() < detected:
+            if detected < 1.0 and not self._uniform(i) < detected:
                 self.misses[i] += 1
                 return None
         self.draws += 1
-        if self._kept(i, rng):
+        if self._kept(i):
             return int(self.labels[i])
         if self._range_rows is None:
             row = self._rows[true_class]
@@ -222,7 +279,7 @@ class LabelSampler:
             if distance is None:
                 distance = self._distance(i, position)
             row = self._range_rows[range_bin(self._range_bins, distance)][true_class]
-        u = rng.random()
+        u = self._uniform(i)
         for label, edge in enumerate(row):
             if u < edge:
                 return label
@@ -234,24 +291,23 @@ class LabelSampler:
         The same numbers of the object's stream in the same order, so Q = P draws as P does.
         """
         tilted = self._tilted
-        rng = self._stream(i)
         true_class = self._class_list[i]
         if self._detection is not None:
             k = 0
             if self._detection_bins is not None:
                 k = range_bin(self._detection_bins, self._distance(i, position))
             if self._detection[true_class][k] < 1.0 and not tilted.detected(
-                true_class, k, rng.random()
+                true_class, k, self._uniform(i)
             ):
                 self.misses[i] += 1
                 return None
         self.draws += 1
-        if self._kept(i, rng):
+        if self._kept(i):
             return int(self.labels[i])
         k = None
         if self._range_rows is not None:
             k = range_bin(self._range_bins, self._distance(i, position))
-        return tilted.label(true_class, k, rng.random())
+        return tilted.label(true_class, k, self._uniform(i))
 
     def _stream(self, i: int) -> np.random.Generator:
         """Object ``i``'s own stream, made at its first draw."""
@@ -260,7 +316,7 @@ class LabelSampler:
             rng = self._rngs[i] = object_rng(self._seed, len(self.labels), self._agent, int(i))
         return rng
 
-    def _kept(self, i: int, rng: np.random.Generator) -> bool:
+    def _kept(self, i: int) -> bool:
         """Whether object ``i`` keeps its label at this draw (``redraw_keep_probability``).
 
         Draws a number only when 0 < k < 1 and the object has a label.
@@ -268,7 +324,7 @@ class LabelSampler:
         keep = self._keep
         if keep <= 0.0 or int(self.labels[i]) == UNSEEN:
             return False
-        return keep >= 1.0 or rng.random() < keep
+        return keep >= 1.0 or self._uniform(i) < keep
 
     def _distance(self, i: int, position: np.ndarray) -> float:
         offset = self._centres[i] - position
@@ -320,3 +376,136 @@ def _visibility(position, centres, reach, widest, last_draw, index, range_m, red
         if norms > 0.0 and (o0 * b0 + o1 * b1 + o2 * b2) / norms <= cos_redraw:
             due[k] = True
     return among, in_range, due
+
+
+def _kernel_tables(world: World, cumulative: np.ndarray, model: PerceptionModel | None) -> tuple:
+    """What ``_perceive`` draws from, as arrays.
+
+    (true class per object, (3, L) cumulative rows, (3, K) detection probabilities or (3, 0)
+    without a table, their K + 1 bin edges or none, (B, 3, L) cumulative rows per range bin or
+    (0, 3, L), their B + 1 edges or none).
+    """
+    classes = np.ascontiguousarray(world.classes, dtype=np.int64)
+    rows = np.ascontiguousarray(cumulative, dtype=np.float64)
+    detection, detection_edges = np.zeros((3, 0)), np.zeros(0)
+    range_rows, range_edges = np.zeros((0, *rows.shape)), np.zeros(0)
+    if model is not None and model.detection is not None:
+        detection = np.ascontiguousarray(model.detection, dtype=np.float64)
+        if model.detection_bins_m is not None:
+            detection_edges = np.asarray(model.detection_bins_m, dtype=np.float64)
+    if model is not None and model.range_matrices is not None:
+        range_rows = np.ascontiguousarray(
+            np.cumsum(np.asarray(model.range_matrices, dtype=np.float64), axis=2)
+        )
+        range_edges = np.asarray(model.range_bins_m, dtype=np.float64)
+    return classes, rows, detection, detection_edges, range_rows, range_edges
+
+
+@numba.njit(cache=True)
+def _bin(edges, distance):
+    """``navsim.perception.model.range_bin`` on an array of edges."""
+    k = 0
+    last = edges.shape[0] - 2
+    while k < last and distance >= edges[k + 1]:
+        k += 1
+    return k
+
+
+@numba.njit(cache=True)
+def _perceive(position, centres, reach, widest, last_draw, index, range_m, redraw_m, cos_redraw,
+              tables, keep, remember, labels, uniforms, used, misses):  # fmt: skip
+    """``LabelSampler.perceive`` without a field of view, occlusion or proposal, in one call.
+
+    Each due object's numbers come from its row of ``uniforms`` (``used`` of them already
+    taken), in the order and under the rules of ``LabelSampler._draw``. When a due object has
+    fewer than ``_PER_DRAW`` numbers left, nothing is changed and those objects are returned
+    first, for the caller to refill their rows and call again.
+
+    Returns (objects short of numbers, objects whose label changed, objects drawn, objects
+    missed, labels drawn).
+    """
+    classes, rows, detection, detection_edges, range_rows, range_edges = tables
+    near, in_range, due = _visibility(position, centres, reach, widest, last_draw, index,
+                                      range_m, redraw_m, cos_redraw)  # fmt: skip
+    ahead = uniforms.shape[1]
+    none = np.empty(0, dtype=np.int64)
+    count = 0
+    short = 0
+    for k in range(near.shape[0]):
+        if due[k]:
+            count += 1
+            if used[near[k]] + _PER_DRAW > ahead:
+                short += 1
+    if short:
+        lacking = np.empty(short, dtype=np.int64)
+        short = 0
+        for k in range(near.shape[0]):
+            if due[k] and used[near[k]] + _PER_DRAW > ahead:
+                lacking[short] = near[k]
+                short += 1
+        return lacking, none, none, none, 0
+    n = labels.shape[0]
+    changed = np.empty(count + (0 if remember else n), dtype=np.int64)
+    n_changed = 0
+    if not remember:
+        ranged = np.zeros(n, dtype=np.bool_)
+        for k in range(near.shape[0]):
+            if in_range[k]:
+                ranged[near[k]] = True
+        for i in range(n):
+            if labels[i] != UNSEEN and not ranged[i]:
+                labels[i] = UNSEEN
+                last_draw[i, 0] = last_draw[i, 1] = last_draw[i, 2] = np.nan
+                changed[n_changed] = i
+                n_changed += 1
+    drawn = np.empty(count, dtype=np.int64)
+    missed = np.empty(count, dtype=np.int64)
+    n_drawn = n_missed = draws = 0
+    n_labels = rows.shape[1]
+    for k in range(near.shape[0]):
+        if not due[k]:
+            continue
+        i = near[k]
+        last_draw[i, 0], last_draw[i, 1], last_draw[i, 2] = position[0], position[1], position[2]
+        c = classes[i]
+        o0 = centres[i, 0] - position[0]
+        o1 = centres[i, 1] - position[1]
+        o2 = centres[i, 2] - position[2]
+        distance = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+        if detection.shape[1]:
+            b = _bin(detection_edges, distance) if detection_edges.shape[0] else 0
+            p = detection[c, b]
+            if p < 1.0:
+                u = uniforms[i, used[i]]
+                used[i] += 1
+                if not u < p:
+                    misses[i] += 1
+                    missed[n_missed] = i
+                    n_missed += 1
+                    continue
+        draws += 1
+        drawn[n_drawn] = i
+        n_drawn += 1
+        if keep > 0.0 and labels[i] != UNSEEN:
+            if keep >= 1.0:
+                continue
+            u = uniforms[i, used[i]]
+            used[i] += 1
+            if u < keep:
+                continue
+        if range_rows.shape[0]:
+            row = range_rows[_bin(range_edges, distance), c]
+        else:
+            row = rows[c]
+        u = uniforms[i, used[i]]
+        used[i] += 1
+        label = n_labels - 1  # u at the rounding edge of the last cumulative sum
+        for j in range(n_labels):
+            if u < row[j]:
+                label = j
+                break
+        if label != labels[i]:
+            labels[i] = label
+            changed[n_changed] = i
+            n_changed += 1
+    return none, changed[:n_changed], drawn[:n_drawn], missed[:n_missed], draws

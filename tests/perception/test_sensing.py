@@ -279,3 +279,39 @@ def test_the_model_type_checks_its_sensing_tables(sensing, words):
     with pytest.raises(ValueError) as caught:
         three_way_with(**sensing)
     assert words in str(caught.value)
+
+
+@pytest.mark.parametrize(
+    "sensing, config",
+    [
+        ({}, PerceptionConfig()),
+        ({"detection": DETECTION, "detection_bins_m": EDGES}, PerceptionConfig()),
+        ({"detection": DETECTION[:, :1]}, PerceptionConfig(redraw_keep_probability=0.5)),
+        ({"range_matrices": BY_RANGE, "range_bins_m": EDGES}, PerceptionConfig()),
+        (
+            {"detection": DETECTION, "detection_bins_m": EDGES, "range_matrices": BY_RANGE,
+             "range_bins_m": EDGES},
+            PerceptionConfig(redraw_keep_probability=0.3, remember_out_of_range=False),
+        ),
+        ({}, PerceptionConfig(redraw_keep_probability=1.0, redraw_distance_m=2.0)),
+    ],
+)  # fmt: skip
+def test_the_compiled_sampler_draws_what_the_python_one_draws(sensing, config):
+    """Every label, draw, miss and change of a long walk: one compiled call against Python."""
+    rng = np.random.default_rng(21)
+    world, _ = shell_world(12, rng, edges=(0.0, 15.0, 30.0, 45.0, 60.0))
+    model = three_way_with(**sensing) if sensing else None
+    samplers = [
+        LabelSampler(world, NOISY, config, seed=4, agent="a", model=model, compiled=compiled)
+        for compiled in (True, False)
+    ]
+    walk = np.cumsum(rng.normal(scale=1.5, size=(400, 3)), axis=0)
+    changes = 0
+    for position in walk:
+        out = [sampler.perceive(position) for sampler in samplers]
+        np.testing.assert_array_equal(out[0], out[1])
+        for name in ("labels", "drawn", "missed", "misses"):
+            np.testing.assert_array_equal(*(getattr(s, name) for s in samplers))
+        changes += out[0].size
+    assert samplers[0].draws == samplers[1].draws > 300  # numbers were taken ahead many times
+    assert changes > 50
