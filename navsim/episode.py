@@ -3,8 +3,8 @@
 world = generate_world(...)            plain data, shared by every agent at this seed
 loop every control step (dt):
     perceive        Episode.perceive: the sensor's labels, the belief they make, the scorer told
-    decide          Autopilot.act: replan when the belief or the path asks for it; the
-                    controller's acceleration, within |a| and |v| limits
+    decide          Autopilot.decide: replan when the belief or the path asks for it;
+                    Autopilot.command: the controller's acceleration, within |a| and |v| limits
     step physics    Episode.step: MuJoCo sub-steps, positions read back after each
     score           exact sphere distances at every sub-step; goal / collision / stuck / timeout
 
@@ -27,13 +27,24 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from navsim import loop, scoring
 from navsim.agents import Agent
 from navsim.config import TRUE_CLASSES, Scenario
 from navsim.dynamics import braking_clears
 from navsim.geometry import segment_deepening
+from navsim.loop import (
+    COMMANDED,
+    ENDED,
+    FROM_START,
+    OBSERVED,
+    REST_SPEED_MPS,
+    START,
+    TOUCHED,
+    Handover,
+)
 from navsim.perception.proposal import Tilt
 from navsim.perception.sampler import UNSEEN
-from navsim.physics import Physics, physics_window
+from navsim.physics import Physics, StepRecord, physics_window
 from navsim.planner.feasibility import (
     decide,
     proven_disconnected,
@@ -164,10 +175,6 @@ def generated_world(scenario: Scenario, n_objects: int, seed: int) -> World:
     return scenario_world(scenario, n_objects, seed)
 
 
-REST_SPEED_MPS = 1e-9
-"""Below this speed the drone is at rest; at rest, commanding no motion and seeing nothing new,
-nothing can change."""
-
 STUCK_CAUSES = ("no_path", "no_progress")
 """Why a drone ended stuck: at rest without a plan, seeing nothing new (``no_path``), or still
 within ``scoring.no_progress_m`` of where it was ``scoring.no_progress_s`` before
@@ -266,7 +273,8 @@ class Episode:
         self.rest_since_s: float | None = None  # at rest, seeing nothing new, since then
         self.stuck_cause: str | None = None
         self._saw_nothing = True  # no label changed at this step's perception
-        self._starts = [self.start_m]  # the position at each control step's start
+        self._starts = np.empty((self.max_steps + 1, 3))  # the position at each step's start
+        self._starts[0] = self.start_m
         self._window = round(scenario.scoring.no_progress_s / drone.dt_s)
         self.update = BeliefUpdate.nothing()
         self.state = DroneState(0.0, self.start_m.copy(), np.zeros(3))
@@ -287,14 +295,18 @@ class Episode:
         """The mission ended (goal or collision) or the time limit came."""
         return self.outcome != "timeout" or self.step_index >= self.max_steps
 
-    def perceive(self) -> BeliefUpdate:
-        """Start a control step: observe, update the belief, tell the scorer what is believed."""
+    def perceive(self, *, observed: np.ndarray | None = None) -> BeliefUpdate:
+        """Start a control step: observe, update the belief, tell the scorer what is believed.
+
+        ``observed``: the objects whose label changed, where the sensor has already observed
+        this step (``navsim.loop``); None observes now.
+        """
         physics, drone = self.physics, self.scenario.drone
         t0 = self.step_index * drone.dt_s
         position, velocity = physics.position_m, physics.velocity_mps
         state = self.state = DroneState(t0, position, velocity)
         self._at_rest = float(velocity @ velocity) < REST_SPEED_MPS**2
-        changed = self.sensor.observe(state)
+        changed = self.sensor.observe(state) if observed is None else observed
         self.belief_changes += changed.size
         update = self.update = self.belief.update(changed, self.sensor.labels)
         was = self._late_ids  # late before this update: reviewed below, the new ones just now
@@ -324,12 +336,15 @@ class Episode:
         """The drone's speed at this step's start is below ``REST_SPEED_MPS``."""
         return self._at_rest
 
-    def step(self, accel_mps2: np.ndarray, *, plan_index: int = -1) -> None:
+    def step(
+        self, accel_mps2: np.ndarray, *, plan_index: int = -1, record: StepRecord | None = None
+    ) -> None:
         """Hold ``accel_mps2`` over this control step and score it; end at a goal or a collision.
 
         A drone at rest given exactly no acceleration stays exactly where it is (stepping
         MuJoCo would move it by its residual 1e-16 m/s); its position is scored for every
-        sub-step. ``plan_index`` is the trace's index of the plan flown (-1: none).
+        sub-step. ``plan_index`` is the trace's index of the plan flown (-1: none); ``record``
+        is the physics of this step where it has already been stepped (``navsim.loop``).
 
         At rest, commanding no motion (|a| dt below ``REST_SPEED_MPS``) and seeing nothing new,
         the drone is still: ``rest_since_s`` holds since when. A drone that ends this step
@@ -353,11 +368,11 @@ class Episode:
                     state.t_s, state.position_m, state.velocity_mps, accel, self.sensor, plan_index
                 )  # fmt: skip
             )
-        if self._at_rest and not accel.any():
+        if record is None and self._at_rest and not accel.any():
             positions = np.repeat(state.position_m[None, :], drone.substeps, axis=0)
             contact_substep, contact_object = -1, -1
         else:
-            record = physics.step(accel)
+            record = record or physics.step(accel)
             positions = record.positions_m
             contact_substep, contact_object = record.contact_substep, record.contact_object
         at_goal = self.scorer.score(positions)
@@ -376,8 +391,8 @@ class Episode:
 
     def _review_progress(self, position_m: np.ndarray) -> None:
         """End the episode stuck (``no_progress``) when the drone is still where it was."""
-        self._starts.append(position_m)
         k, window = self.step_index, self._window
+        self._starts[k] = position_m
         if k < window:
             return
         then = self._starts[k - window]
@@ -559,6 +574,14 @@ class Autopilot:
 
     def act(self) -> np.ndarray | None:
         """The acceleration for this control step (after ``Episode.perceive``), or None."""
+        return self.command() if self.decide() else None
+
+    def decide(self) -> bool:
+        """Replan if this step asks for it (after ``Episode.perceive``).
+
+        Returns False when the drone is at rest without a plan, tried from where it is, and
+        saw nothing new: nothing can change before the time limit.
+        """
         episode = self.episode
         state, update = episode.state, episode.update
         flying = self.plan is not None
@@ -587,10 +610,12 @@ class Autopilot:
         if self._need_plan:
             self._replan(state)
             flying = self.plan is not None
-        if at_rest and not flying and update.indices.size == 0:
-            return None
-        accel = self.controller.command(state, self.plan)
-        if flying:
+        return not (at_rest and not flying and update.indices.size == 0)
+
+    def command(self) -> np.ndarray:
+        """The controller's acceleration for this step, on the plan ``decide`` left."""
+        accel = self.controller.command(self.episode.state, self.plan)
+        if self.plan is not None:
             self.stats.escape_steps += self.controller.on_way_out
         return accel
 
@@ -638,6 +663,220 @@ class Autopilot:
         return self.stats
 
 
+class SteadyLoop:
+    """Flies an episode's steady steps in one compiled call; see the module docstring.
+
+    Use ``SteadyLoop.of(episode, pilot)``, which is None where a stage, a trace or the physics
+    rules the compiled loop out.
+    """
+
+    def __init__(self, episode: Episode, pilot: Autopilot) -> None:
+        self.episode, self.pilot = episode, pilot
+        self.sensor: LabelSensor = episode.sensor
+        self.sampler = self.sensor.sampler
+        self.belief: VoxelBelief = episode.belief
+        self.controller: GuardedTracker = pilot.controller
+        self.tracker = self.controller.tracker
+        self.scorer = episode.scorer
+        self.physics = episode.physics
+        scenario = episode.scenario
+        drone, perception = scenario.drone, self.sampler._config
+        floats = np.zeros(loop.N_FLOATS)
+        floats[loop.F_DT], floats[loop.F_DT2] = drone.dt_s, drone.dt_s**2
+        floats[loop.F_REST2] = REST_SPEED_MPS**2
+        floats[loop.F_SUBSTEP] = drone.physics_timestep_s
+        floats[loop.F_NO_PROGRESS_M] = scenario.scoring.no_progress_m
+        tracker = self.tracker
+        floats[loop.F_LOOKAHEAD], floats[loop.F_CORNER_SPEED] = (
+            tracker.lookahead,
+            tracker.corner_speed,
+        )
+        floats[loop.F_MAX_SPEED], floats[loop.F_BRAKE] = tracker.max_speed, tracker.brake
+        floats[loop.F_GAIN], floats[loop.F_MAX_ACCEL] = tracker.gain, tracker.max_accel
+        floats[loop.F_ZONE_MAX] = self.scorer._zone_max
+        floats[loop.F_GOAL_RADIUS] = self.scorer._goal_radius
+        floats[loop.F_HEADING_SPEED] = self.sensor.heading._min_speed
+        floats[loop.F_WINDOW_M] = -1.0 if self.physics._window_m is None else self.physics._window_m
+        floats[loop.F_DRONE_RADIUS] = drone.radius_m
+        floats[loop.F_RANGE_M], floats[loop.F_REDRAW_M] = (
+            perception.range_m,
+            perception.redraw_distance_m,
+        )
+        floats[loop.F_COS_REDRAW], floats[loop.F_KEEP] = (
+            self.sampler._cos_redraw,
+            self.sampler._keep,
+        )
+        floats[loop.F_WIDEST] = self.sampler._widest_m
+        floats[loop.F_SCORE_RADIUS] = self.scorer._index.max_radius_m
+        self._floats = floats
+        ints = np.zeros(loop.N_INTS, dtype=np.int64)
+        ints[loop.I_MAX_STEPS], ints[loop.I_WINDOW] = episode.max_steps, episode._window
+        ints[loop.I_REMEMBER] = perception.remember_out_of_range
+        ints[loop.I_WINDOWED] = self.physics._window_m is not None
+        ints[loop.I_INDEXED] = tracker._index is not None and not tracker._index.whole
+        self._ints = ints
+        self._vectors = np.zeros((3, 3))
+        self._vectors[2] = episode.goal_m
+        sampler, scorer = self.sampler, self.scorer
+        self._sensor = (
+            sampler._centres, sampler._reach_m, sampler._last_draw_m, sampler._index.arrays,
+            sampler._tables, sampler.labels, sampler._uniforms, sampler._used, sampler.misses,
+        )  # fmt: skip
+        self._scorer_arrays = (
+            scorer._centres, scorer._radii, scorer._zones, scorer._classes, scorer.min_surface_m,
+            scorer._belief, scorer._believed_zone, scorer._trapped, scorer._late, scorer._run,
+            scorer._cause_steps, scorer._index.arrays,
+        )  # fmt: skip
+        self._groups = (*scorer._of_class, scorer._zoned)
+        self._guard_index = tracker._index.arrays if tracker._index is not None else None
+
+    @classmethod
+    def of(cls, episode: Episode, pilot: Autopilot) -> SteadyLoop | None:
+        """The compiled loop of ``episode`` flown by ``pilot``, or None where it cannot fly it."""
+        sensor = episode.sensor
+        if (
+            episode.trace is not None
+            or type(sensor) is not LabelSensor
+            or not sensor.sampler._compiled
+            or type(episode.belief) is not VoxelBelief
+            or type(pilot.controller) is not GuardedTracker
+            or pilot.controller.belief is not episode.belief
+            or pilot.controller.tracker._index is None
+            or episode.physics._step_function is None
+        ):
+            return None
+        return cls(episode, pilot)
+
+    def can_command(self) -> bool:
+        """Whether ``fly(commanding=True)`` can fly this step on from its command.
+
+        After ``Episode.perceive`` and ``Autopilot.decide``: the drone has a plan to track.
+        """
+        return self.pilot.plan is not None
+
+    def fly(self, *, commanding: bool = False) -> Handover:
+        """Fly steady steps; say where the Python loop takes over.
+
+        Args:
+            commanding: begin with this step's command (the Python loop has perceived and
+                decided, and ``can_command`` holds); else at this step's start.
+        """
+        episode, pilot = self.episode, self.pilot
+        plan = pilot.plan
+        late = bool(episode._late_ids.size or self.scorer._late_ids.size)
+        if commanding:
+            self.controller.take(plan)
+        elif (
+            plan is None
+            or pilot._need_plan
+            or episode.step_index == 0
+            or late
+            or self.controller._plan is not plan
+        ):
+            return FROM_START
+        ints, floats, vectors = self._ints, self._floats, self._vectors
+        tracker, scorer, sampler, belief = self.tracker, self.scorer, self.sampler, self.belief
+        ints[loop.I_STEP], ints[loop.I_OUTCOME], ints[loop.I_NEED_PLAN] = (
+            episode.step_index,
+            loop.RUNNING,
+            0,
+        )
+        ints[loop.I_SEGMENT], ints[loop.I_CAREFUL] = tracker._segment, tracker._careful
+        ints[loop.I_GUARD_ZONES] = tracker._guard_zones
+        ints[loop.I_GUARD_BRAKES], ints[loop.I_ZONE_BRAKES] = (
+            tracker.guard_brakes,
+            tracker.zone_brakes,
+        )
+        ints[loop.I_LAST_CAREFUL], ints[loop.I_ESCAPE_STEPS] = (
+            tracker.last_careful,
+            pilot.stats.escape_steps,
+        )
+        ints[loop.I_DRAWS] = ints[loop.I_CHANGES] = ints[loop.I_OBSERVED] = 0
+        ints[loop.I_COMMANDING], ints[loop.I_SAW_NOTHING], ints[loop.I_LATE] = (
+            commanding,
+            episode._saw_nothing,
+            late,
+        )
+        ints[loop.I_INSIDE], ints[loop.I_FIRST_CAUSE] = scorer.inside_substeps, -1
+        rest = episode.rest_since_s
+        floats[loop.F_REST_SINCE] = math.nan if rest is None else rest
+        floats[loop.F_END_TIME], floats[loop.F_PATH] = episode.end_time_s, episode.path_length_m
+        floats[loop.F_GUARD_REACH] = belief.reach_m
+        floats[loop.F_DEEPEST], floats[loop.F_MARGIN] = (
+            scorer.deepest_intrusion_m,
+            scorer.min_zone_margin_m,
+        )
+        floats[loop.F_BOUND] = max(scorer._zone_max, scorer._believed_max) + scoring.SCORING_SLACK_M
+        vectors[0] = self.sensor.heading.direction
+        vectors[1] = self.physics._window_centre
+        physics = self.physics
+        flight = (
+            tracker._waypoints, tracker._lengths, tracker._remaining_after,
+            tracker._corner_limits, belief.centres_m, belief.guard_m, belief.zone_m,
+            np.ascontiguousarray(plan.soft_zones, dtype=np.int64), self._guard_index,
+        )  # fmt: skip
+        steps = (
+            physics._step_function, physics.model._address, physics.data._address,
+            physics._qpos, physics._qvel, physics._ctrl, physics._touch, physics._positions,
+            physics._velocities,
+        )  # fmt: skip
+        trapped = scorer._trapped_ids
+        while True:
+            phase, changed, drawn, missed, accel, touched, trapped, p, v = loop.fly_steady(
+                ints, floats, vectors, self._sensor, self._scorer_arrays, self._groups,
+                trapped, flight, steps, episode._starts,
+            )  # fmt: skip
+            if phase != loop.SHORT:
+                break
+            for i in changed.tolist():  # objects due, short of numbers: take them, fly on
+                sampler._take_ahead(i)
+        # what the Python objects keep, as the Python loop would have left it
+        sampler.draws += int(ints[loop.I_DRAWS])
+        sampler.changes += int(ints[loop.I_CHANGES])
+        if ints[loop.I_OBSERVED]:  # as the last observation left them
+            sampler.drawn = drawn if drawn.size else loop.NO_OBJECTS
+            sampler.missed = missed if missed.size else loop.NO_OBJECTS
+        self.sensor.heading.direction = vectors[0].copy()
+        tracker._segment = int(ints[loop.I_SEGMENT])
+        tracker.guard_brakes, tracker.zone_brakes = (
+            int(ints[loop.I_GUARD_BRAKES]),
+            int(ints[loop.I_ZONE_BRAKES]),
+        )
+        tracker.last_careful = bool(ints[loop.I_LAST_CAREFUL])
+        self.controller.on_way_out = tracker.last_careful
+        pilot.stats.escape_steps = int(ints[loop.I_ESCAPE_STEPS])
+        pilot._need_plan = bool(ints[loop.I_NEED_PLAN])
+        scorer._trapped_ids = trapped
+        scorer.inside_substeps = int(ints[loop.I_INSIDE])
+        if ints[loop.I_FIRST_CAUSE] >= 0 and scorer.first_intrusion_cause is None:
+            scorer.first_intrusion_cause = scoring.INTRUSION_CAUSES[int(ints[loop.I_FIRST_CAUSE])]
+        scorer.deepest_intrusion_m = float(floats[loop.F_DEEPEST])
+        scorer.min_zone_margin_m = float(floats[loop.F_MARGIN])
+        episode.step_index = int(ints[loop.I_STEP])
+        episode.path_length_m = float(floats[loop.F_PATH])
+        episode.end_time_s = float(floats[loop.F_END_TIME])
+        rest = float(floats[loop.F_REST_SINCE])
+        episode.rest_since_s = None if math.isnan(rest) else rest
+        if ints[loop.I_OUTCOME] == loop.GOAL:
+            episode.outcome = "goal"
+        elif ints[loop.I_OUTCOME] == loop.NO_PROGRESS:
+            episode.outcome, episode.stuck_cause = "stuck", "no_progress"
+        if p.size:  # a step was begun: its start, as Episode.perceive keeps it
+            t0 = (int(ints[loop.I_STEP]) - (phase == ENDED)) * float(floats[loop.F_DT])
+            episode.state = DroneState(t0, p, v)
+            episode._at_rest = float(v @ v) < self._floats[loop.F_REST2]
+            episode._saw_nothing = bool(ints[loop.I_SAW_NOTHING])
+            if ints[loop.I_OBSERVED]:
+                episode.update = BeliefUpdate.nothing()
+        if phase == TOUCHED:
+            return Handover(TOUCHED, accel_mps2=accel, record=physics.contact_record(touched))
+        if phase == COMMANDED:
+            return Handover(COMMANDED, accel_mps2=accel)
+        if phase == OBSERVED:
+            return Handover(OBSERVED, changed=changed)
+        return FROM_START if phase == START else Handover(phase)
+
+
 def run_episode(
     scenario: Scenario,
     agent: Agent,
@@ -650,6 +889,7 @@ def run_episode(
     planner: Planner | None = None,
     controller: Controller | None = None,
     tilt: Tilt | None = None,
+    compiled: bool = True,
 ) -> EpisodeResult:
     """Fly one mission and score it against the ground truth.
 
@@ -672,6 +912,8 @@ def run_episode(
             guarded tracker).
         tilt: draw the perception from this proposal (``navsim.perception.proposal``); its
             ``log_weight`` is the episode's log likelihood ratio afterwards.
+        compiled: fly the steady steps in one compiled call where the stages allow
+            (``navsim.loop``; the same record); False: every step in Python.
 
     Returns:
         The episode record; identical for identical inputs.
@@ -692,14 +934,26 @@ def run_episode(
         scenario, agent, n_objects=n_objects, seed=seed, trace=trace, world=world, tilt=tilt
     )
     pilot = Autopilot(episode, planner=planner, controller=controller, on_plan=on_plan)
+    steady = SteadyLoop.of(episode, pilot) if compiled else None
+    handover = None  # where the compiled loop left the step under way
     while not episode.done:
-        episode.perceive()
-        accel = pilot.act()
-        if accel is None:
-            episode.hold_to_limit()
+        if handover is None:
+            handover = steady.fly() if steady is not None else FROM_START
+        if handover.phase == ENDED:
             break
-        episode.step(accel, plan_index=pilot.plan_index)
+        accel, record = handover.accel_mps2, handover.record
+        if accel is None:  # the step from its start, or from the labels it observed
+            episode.perceive(observed=handover.changed if handover.phase == OBSERVED else None)
+            if not pilot.decide():
+                episode.hold_to_limit()
+                break
+            if steady is not None and steady.can_command():
+                handover = steady.fly(commanding=True)  # this step's command, and on
+                continue
+            accel = pilot.command()
+        episode.step(accel, plan_index=pilot.plan_index, record=record)
         pilot.after_step()
+        handover = None
     return episode.result(pilot.finish())
 
 

@@ -341,14 +341,21 @@ class Physics:
         else:
             touched = self._python_substeps()
         if touched >= 0:
-            obj = self._touched_object()
-            if obj < 0:  # the model holds the drone and object geoms only
-                raise RuntimeError("MuJoCo reported a contact of the drone with no object")
-            state = touched - self._contact_lag
-            return StepRecord(
-                positions[: state + 1].copy(), velocities[: state + 1].copy(), state, obj
-            )
+            return self.contact_record(touched)
         return StepRecord(positions.copy(), velocities.copy(), -1, -1)
+
+    def contact_record(self, touched: int) -> StepRecord:
+        """The record of a step whose sub-step ``touched`` (0-based) found the drone's contact.
+
+        MuJoCo's data is as that sub-step left it; the record ends at the first state in
+        contact (Euler detects a contact on the state a sub-step starts from).
+        """
+        obj = self._touched_object()
+        if obj < 0:  # the model holds the drone and object geoms only
+            raise RuntimeError("MuJoCo reported a contact of the drone with no object")
+        state = touched - self._contact_lag
+        positions, velocities = self._positions, self._velocities
+        return StepRecord(positions[: state + 1].copy(), velocities[: state + 1].copy(), state, obj)
 
     def _python_substeps(self) -> int:
         """``_substeps`` through the bindings: the first step in contact (-1: none)."""

@@ -318,10 +318,7 @@ class GuardedTracker:
             return self.tracker.brake_command(
                 state.velocity_mps, state.position_m, bodies, belief.zone_m, belief.reach_m
             )
-        if plan is not self._plan:
-            self._plan = plan
-            self.tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments,
-                                  guard_zones=plan.guard_zones)  # fmt: skip
+        self.take(plan)
         zones = belief.zone_m
         if plan.soft_zones.size:
             zones = zones.copy()
@@ -331,6 +328,13 @@ class GuardedTracker:
         )
         self.on_way_out = self.tracker.last_careful
         return accel
+
+    def take(self, plan: Plan) -> None:
+        """Fly ``plan`` from now on; a plan other than the one flown restarts the tracker."""
+        if plan is not self._plan:
+            self._plan = plan
+            self.tracker.set_path(plan.waypoints_m, careful_segments=plan.escape_segments,
+                                  guard_zones=plan.guard_zones)  # fmt: skip
 
     def path_left_m(self, state: DroneState) -> float:
         """Path length left from the drone's projection to the end of the chain."""

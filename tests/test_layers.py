@@ -1,6 +1,6 @@
 """The import direction of the package, read from the source (every import, lazy ones too).
 
-cli -> figures -> study -> episode -> the stages (world, physics, dynamics, scoring, perception,
+cli -> figures -> study -> episode (and its compiled loop) -> the stages (world, physics, dynamics, scoring, perception,
 planner, agents) -> config, seeding, geometry. A module may import its own layer or a lower
 one, and no set of modules imports each other in a circle.
 """
@@ -27,6 +27,7 @@ LAYERS = {
     "navsim.planner": 1,
     "navsim.scenarios": 1,
     "navsim.episode": 2,
+    "navsim.loop": 2,
     "navsim.kernels": 2,
     "navsim.stages": 2,
     "navsim.gym": 3,

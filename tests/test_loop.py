@@ -1,0 +1,139 @@
+"""The compiled loop of steady steps (navsim.loop) gives the Python loop's records exactly."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import make_world
+
+from navsim.agents import Agent, resolve_agent
+from navsim.config import PerceptionConfig, WorldConfig
+from navsim.episode import Autopilot, Episode, SteadyLoop, Trace, run_episode
+from navsim.perception.model import three_way
+from navsim.physics import WINDOW_M
+from navsim.stages import GuardedTracker, VoxelPlanner
+from navsim.study.scenario import DEFAULT_SCENARIO, load_scenario
+from navsim.world import ID, OOD
+
+TIMING = ("planner_s", "wall_s")
+PAPER = load_scenario(DEFAULT_SCENARIO)
+
+
+def record(result):
+    return {k: v for k, v in result.to_dict().items() if k not in TIMING}
+
+
+def both_loops(scenario, agent, n, seed, **kwargs):
+    """The record flown with the compiled steady steps, and with every step in Python."""
+    fast = run_episode(scenario, agent, n_objects=n, seed=seed, **kwargs)
+    slow = run_episode(scenario, agent, n_objects=n, seed=seed, compiled=False, **kwargs)
+    return record(fast), record(slow)
+
+
+@pytest.mark.parametrize("agent", sorted(PAPER.agents))
+@pytest.mark.parametrize("n", [30, 120, 240])
+def test_every_default_agent_gets_the_same_record_from_both_loops(agent, n):
+    for seed in (0, 1):
+        fast, slow = both_loops(PAPER.scenario, PAPER.agents[agent], n, seed)
+        assert fast == slow, (agent, n, seed)
+
+
+def noisy_agent(name, **perception):
+    matrix = np.array([[0.7, 0.2, 0.1], [0.3, 0.5, 0.2], [0.2, 0.3, 0.5]])
+    return Agent(name, three_way(name, matrix), PerceptionConfig(**perception))
+
+
+@pytest.mark.parametrize(
+    "agent",
+    [
+        noisy_agent("keep", redraw_keep_probability=0.6),
+        noisy_agent("forget", remember_out_of_range=False),
+        noisy_agent("short-range", range_m=12.0, redraw_distance_m=2.0),
+        PAPER.agents["yolov8-aot-m0"],
+    ],
+    ids=lambda agent: agent.name,
+)
+def test_sensing_options_get_the_same_record_from_both_loops(agent):
+    for n, seed in ((60, 2), (120, 3), (180, 4)):
+        fast, slow = both_loops(PAPER.scenario, agent, n, seed)
+        assert fast == slow, (agent.name, n, seed)
+
+
+def test_a_detection_table_gets_the_same_record_from_both_loops():
+    sensing = load_scenario(DEFAULT_SCENARIO.parent / "sensing.toml")
+    for name in ("oracle-detect", "m0-detect"):
+        for n, seed in ((60, 0), (90, 5)):
+            fast, slow = both_loops(sensing.scenario, sensing.agents[name], n, seed)
+            assert fast == slow, (name, n, seed)
+
+
+def test_collisions_get_the_same_record_from_both_loops():
+    """A blind agent flies into what it does not see: the contact is read from MuJoCo."""
+    blind = Agent("blind", three_way("blind", np.tile([0.0, 0.0, 1.0], (3, 1))))
+    collided = 0
+    for seed in range(4):
+        fast, slow = both_loops(PAPER.scenario, blind, 240, seed)
+        assert fast == slow, seed
+        collided += fast["collided"]
+    assert collided >= 2
+
+
+def test_a_windowed_world_gets_the_same_record_from_both_loops():
+    """More than 400 id/ood objects: MuJoCo's window moves, in Python, between steady steps."""
+    base = PAPER.scenario
+    world = WorldConfig(size_m=(320.0, 80.0, 24.0), start_m=(5.0, 40.0, 12.0),
+                        goal_m=(315.0, 40.0, 12.0))  # fmt: skip
+    scenario = dataclasses.replace(base, world=world)
+    fast, slow = both_loops(scenario, PAPER.agents["oracle"], 660, 1)
+    assert fast == slow
+    assert fast["path_length_m"] > 2 * WINDOW_M  # the window moved at least twice
+
+
+def test_a_users_planner_flies_the_compiled_loop_to_the_same_record():
+    class Planner(VoxelPlanner):
+        """navsim's planner under another class: a user's own."""
+
+    agent = PAPER.agents["frcnn-aot-m1"]
+    for n, seed in ((60, 1), (120, 2)):
+        fast = run_episode(PAPER.scenario, agent, n_objects=n, seed=seed,
+                           planner=Planner(PAPER.scenario))  # fmt: skip
+        slow = run_episode(PAPER.scenario, agent, n_objects=n, seed=seed, compiled=False)
+        assert record(fast) == record(slow)
+
+
+def test_most_steps_of_a_clear_flight_are_flown_compiled(monkeypatch):
+    """The oracle at N = 30 perceives in Python only where labels change or it replans."""
+    started = []
+    perceive = Episode.perceive
+
+    def counted(self, **kwargs):
+        started.append(kwargs.get("observed") is None)
+        return perceive(self, **kwargs)
+
+    monkeypatch.setattr(Episode, "perceive", counted)
+    result = run_episode(PAPER.scenario, PAPER.agents["oracle"], n_objects=30, seed=0)
+    steps = round(result.time_s / PAPER.scenario.drone.dt_s)
+    assert result.completed and steps > 100
+    assert len(started) < steps / 3
+
+
+def test_traces_and_a_users_controller_take_the_python_loop():
+    scenario, agent = PAPER.scenario, PAPER.agents["oracle"]
+    episode = Episode(scenario, agent, n_objects=30, seed=0)
+    assert SteadyLoop.of(episode, Autopilot(episode)) is not None
+    traced = Episode(scenario, agent, n_objects=30, seed=0, trace=Trace())
+    assert SteadyLoop.of(traced, Autopilot(traced)) is None
+
+    class Controller(GuardedTracker):
+        """navsim's controller under another class: a user's own."""
+
+    own = Episode(scenario, agent, n_objects=30, seed=0)
+    pilot = Autopilot(own, controller=Controller(scenario, own.belief))
+    assert SteadyLoop.of(own, pilot) is None
+
+
+def test_a_hand_built_world_flies_the_same_both_ways():
+    world = make_world([((30.0, 40.0, 12.0), 1.0, ID), ((50.0, 41.0, 12.0), 2.0, OOD)])
+    agent = resolve_agent("oracle")
+    fast, slow = both_loops(PAPER.scenario, agent, 2, 0, world=world)
+    assert fast == slow and fast["completed"]
