@@ -934,6 +934,15 @@ def run_episode(
         scenario, agent, n_objects=n_objects, seed=seed, trace=trace, world=world, tilt=tilt
     )
     pilot = Autopilot(episode, planner=planner, controller=controller, on_plan=on_plan)
+    return fly(episode, pilot, compiled=compiled)
+
+
+def fly(episode: Episode, pilot: Autopilot, *, compiled: bool = True) -> EpisodeResult:
+    """Fly ``episode`` with ``pilot`` to its end and return its record (``run_episode``'s loop).
+
+    With ``compiled``, the steady steps run in one compiled call where the stages allow it
+    (``SteadyLoop``); the record is the same either way.
+    """
     steady = SteadyLoop.of(episode, pilot) if compiled else None
     handover = None  # where the compiled loop left the step under way
     while not episode.done:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import os
@@ -625,8 +626,28 @@ def format_result(record: dict) -> str:
     return "\n".join(lines)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full command-line parser (subcommands register themselves here)."""
+COMMANDS = {
+    "run": ("navsim.cli.main", "_add_run"),
+    "sweep": ("navsim.cli.main", "_add_sweep"),
+    "report": ("navsim.cli.main", "_add_sweep"),
+    "check-planner": ("navsim.cli.check", "add_parser"),
+    "perception": ("navsim.cli.perception", "add_parser"),
+    "plot": ("navsim.cli.figures", "add_parsers"),
+    "plot-episode": ("navsim.cli.figures", "add_parsers"),
+    "render": ("navsim.cli.figures", "add_parsers"),
+    "view": ("navsim.cli.figures", "add_parsers"),
+    "compare": ("navsim.cli.compare", "add_parser"),
+    "robustness": ("navsim.cli.robustness", "add_parser"),
+    "estimate": ("navsim.cli.estimate", "add_parser"),
+    "schema": ("navsim.cli.schema", "add_parser"),
+}
+"""Each subcommand, and the module and function that register it (with the others it shares a
+function with). A command line naming one registers only that one: a command imports what it
+runs and no more (``navsim run`` neither OMPL nor pandas); ``navsim --help`` registers all."""
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command-line parser: every subcommand, or only ``command``'s (one of ``COMMANDS``)."""
     parser = OneLineParser(
         prog="navsim",
         description=(
@@ -643,30 +664,21 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(
         dest="command", metavar="COMMAND", parser_class=OneLineParser
     )
-    _add_run(subparsers)
-    _add_sweep(subparsers)
-    from navsim.cli.check import add_parser as add_check_planner_parser
-
-    add_check_planner_parser(subparsers)
-    from navsim.cli.perception import add_parser as add_perception_parser
-
-    add_perception_parser(subparsers)
-    from navsim.cli.figures import add_parsers as add_figure_parsers
-
-    add_figure_parsers(subparsers)
-    from navsim.cli.compare import add_parser as add_compare_parser
-
-    add_compare_parser(subparsers)
-    from navsim.cli.robustness import add_parser as add_robustness_parser
-
-    add_robustness_parser(subparsers)
-    from navsim.cli.estimate import add_parser as add_estimate_parser
-
-    add_estimate_parser(subparsers)
-    from navsim.cli.schema import add_parser as add_schema_parser
-
-    add_schema_parser(subparsers)
+    registrars = [COMMANDS[command]] if command in COMMANDS else COMMANDS.values()
+    for registrar in dict.fromkeys(registrars):  # in order, each once
+        module, function = registrar
+        getattr(importlib.import_module(module), function)(subparsers)
     return parser
+
+
+def _command(argv: Sequence[str]) -> str | None:
+    """The subcommand a command line names (its first word that is not an option), or None."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word
+        if word == "--":
+            return None
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -689,8 +701,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main(argv: Sequence[str] | None) -> int:
     command = "navsim"
     try:
-        parser = build_parser()
         argv = list(sys.argv[1:] if argv is None else argv)
+        parser = build_parser(_command(argv))
         args = parser.parse_args(argv)
         args.argv = argv
         if getattr(args, "handler", None) is None:

@@ -94,3 +94,17 @@ def test_plot_force_lets_a_subset_replace_the_sweeps_own_figures(tmp_path, capsy
     capsys.readouterr()
     assert main([*subset, "--force"]) == 0
     assert any(p.suffix == ".png" for p in figures.iterdir()) and capsys.readouterr().out.strip()
+
+
+def test_navsim_run_imports_what_it_runs_and_no_more(tmp_path):
+    """A command line registers only its own subcommand: no pandas, OMPL or matplotlib."""
+    code = (
+        "import sys; from navsim.cli.main import main; "
+        "code = main(['run', '--objects', '15', '--seed', '0']); "
+        "print(code, sorted({m.split('.')[0] for m in sys.modules} "
+        "& {'pandas', 'ompl', 'matplotlib', 'gymnasium'}))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "0 []"
