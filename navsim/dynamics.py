@@ -238,18 +238,35 @@ class PathTracker:
 
     def _corner_speeds(self) -> np.ndarray:
         """Allowed speed at each waypoint: full on a straight, corner_speed at 90 deg or more."""
-        w = self._waypoints
-        limits = np.full(len(w), self.max_speed)
-        steps = np.diff(w, axis=0)
-        for j in range(1, len(w) - 1):
-            u, v = steps[j - 1], steps[j]
-            # as np.linalg.norm computes a vector's norm: the square root of its dot product
-            nu, nv = math.sqrt(u.dot(u)), math.sqrt(v.dot(v))
-            if nu == 0 or nv == 0:
-                continue
-            cosine = max(0.0, float(u @ v) / (nu * nv))
-            limits[j] = self.corner_speed + (self.max_speed - self.corner_speed) * cosine**4
-        return limits
+        return _corner_speeds(
+            np.ascontiguousarray(self._waypoints, dtype=np.float64), self.max_speed,
+            self.corner_speed,
+        )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _corner_speeds(waypoints, max_speed, corner_speed):
+    """``PathTracker._corner_speeds``: max_speed, lowered at each corner by its angle.
+
+    At waypoint j between steps u and v: corner + (max - corner) cos^4, cos = max(0, u.v /
+    |u||v|) (cos^4 by C's pow, as Python's float power computes it); a zero step leaves it.
+    """
+    n = waypoints.shape[0]
+    limits = np.full(n, max_speed)
+    for j in range(1, n - 1):
+        u0 = waypoints[j, 0] - waypoints[j - 1, 0]
+        u1 = waypoints[j, 1] - waypoints[j - 1, 1]
+        u2 = waypoints[j, 2] - waypoints[j - 1, 2]
+        v0 = waypoints[j + 1, 0] - waypoints[j, 0]
+        v1 = waypoints[j + 1, 1] - waypoints[j, 1]
+        v2 = waypoints[j + 1, 2] - waypoints[j, 2]
+        nu = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        nv = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        if nu == 0 or nv == 0:
+            continue
+        cosine = max(0.0, (u0 * v0 + u1 * v1 + u2 * v2) / (nu * nv))
+        limits[j] = corner_speed + (max_speed - corner_speed) * math.pow(cosine, 4.0)
+    return limits
 
 
 def stopping_distance(speed_mps: float, drone: DroneConfig, gain: float = 1.0) -> float:

@@ -9,7 +9,8 @@ import numba
 import numpy as np
 
 from navsim.config import DroneConfig
-from navsim.dynamics import braking_clears, min_time_to_cover
+from navsim.dynamics import _stop_distance, braking_clears, min_time_to_cover
+from navsim.geometry import segment_deepening
 from navsim.spatial import near_point
 from navsim.world import World
 
@@ -364,29 +365,20 @@ class GroundTruthScorer:
             velocity_mps: how it moves then (with the scorer's ``drone``): an obstacle whose
                 believed zone its braking ray enters is marked late (see ``review``).
         """
-        indices = np.asarray(indices, dtype=np.int64)
-        zones = np.asarray(believed_zone_m, dtype=np.float64)
-        self._belief[indices] = codes
-        self._believed_zone[indices] = zones
-        if zones.size and not np.isnan(zones).all():
-            self._believed_max = max(self._believed_max, float(np.nanmax(zones)))
-        surface = (
-            np.linalg.norm(self._centres[indices] - np.asarray(position_m), axis=1)
-            - self._radii[indices]
-        )
-        obstacle = np.asarray(codes) == OBSTACLE
-        self._trapped[indices] = obstacle & (surface < zones)
+        indices = np.ascontiguousarray(indices, dtype=np.int64)
+        zones = np.ascontiguousarray(believed_zone_m, dtype=np.float64)
+        late = velocity_mps is not None and self._drone is not None
+        drone = self._drone
+        top = _believe(
+            indices, np.ascontiguousarray(codes, dtype=np.int64), zones,
+            np.asarray(position_m, dtype=np.float64),
+            np.asarray(velocity_mps if late else _STILL, dtype=np.float64), self._centres,
+            self._radii, self._belief, self._believed_zone, self._trapped, self._late,
+            self._run, late, drone.max_accel_mps2 if late else 0.0, self._gain,
+            drone.dt_s if late else 0.0,
+        )  # fmt: skip
+        self._believed_max = max(self._believed_max, top)
         self._trapped_ids = flagged_ids(self._trapped, self._trapped_ids, indices)
-        if self._trapped[indices].any():
-            self._run[0] = 1
-        self._late[indices] = False
-        if velocity_mps is not None and self._drone is not None:
-            candidates = indices[obstacle & ~self._trapped[indices]]
-            self._late[candidates] = ~braking_clears(
-                position_m, velocity_mps, self._centres[candidates],
-                self._radii[candidates] + self._believed_zone[candidates], self._drone,
-                self._gain,
-            )  # fmt: skip
         self._late_ids = flagged_ids(self._late, self._late_ids, indices)
 
     def review(self, position_m: np.ndarray, velocity_mps: np.ndarray) -> None:
@@ -464,10 +456,63 @@ class GroundTruthScorer:
 
 def flagged_ids(flags: np.ndarray, held: np.ndarray, changed: np.ndarray) -> np.ndarray:
     """Ascending indices among ``held`` and ``changed`` whose flag is set."""
+    return _flagged_ids(flags, np.ascontiguousarray(held, dtype=np.int64),
+                        np.ascontiguousarray(changed, dtype=np.int64))  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _flagged_ids(flags, held, changed):
     new = changed[flags[changed]]
     if new.size:
-        held = np.union1d(held, new)
-    return held[flags[held]] if held.size else held
+        held = np.unique(np.concatenate((held, new)))
+    return held[flags[held]] if held.size else held.copy()
+
+
+_STILL = np.zeros(3)
+
+
+@numba.njit(cache=True)
+def _believe(indices, codes, zones, position, velocity, centres, radii, belief, believed_zone,
+             trapped, late, run, with_late, max_accel, gain, dt):  # fmt: skip
+    """``GroundTruthScorer.believe`` on the scorer's arrays; returns the largest zone given.
+
+    (-inf when every zone given is NaN.) Per object: its belief code and zone; trapped when
+    an obstacle's believed zone holds the drone; with ``with_late``, late when the braking
+    ray from (position, velocity) goes deeper into an untrapped obstacle's believed zone.
+    """
+    top = -np.inf
+    for k in range(indices.shape[0]):
+        i = indices[k]
+        belief[i] = codes[k]
+        believed_zone[i] = zones[k]
+        if zones[k] == zones[k] and zones[k] > top:
+            top = zones[k]
+    any_trapped = False
+    for k in range(indices.shape[0]):
+        i = indices[k]
+        d0 = centres[i, 0] - position[0]
+        d1 = centres[i, 1] - position[1]
+        d2 = centres[i, 2] - position[2]
+        surface = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) - radii[i]
+        trapped[i] = codes[k] == OBSTACLE and surface < zones[k]
+        any_trapped = any_trapped or trapped[i]
+    if any_trapped:
+        run[0] = 1
+    for k in range(indices.shape[0]):
+        late[indices[k]] = False
+    if not with_late:
+        return top
+    speed = math.sqrt(velocity[0] * velocity[0] + velocity[1] * velocity[1]
+                      + velocity[2] * velocity[2])  # fmt: skip
+    end = position
+    if speed != 0:
+        end = position + velocity * (_stop_distance(speed, max_accel, gain, dt) / speed)
+    for k in range(indices.shape[0]):
+        i = indices[k]
+        if codes[k] == OBSTACLE and not trapped[i]:
+            reach = radii[i : i + 1] + believed_zone[i : i + 1]
+            late[i] = not segment_deepening(position, end, centres[i : i + 1], reach) >= 0.0
+    return top
 
 
 @dataclass

@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numba
 import numpy as np
 
 from navsim.agents import Agent
@@ -29,7 +30,7 @@ from navsim.perception.model import episode_matrix
 from navsim.perception.proposal import Tilt
 from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.perception.sight import Heading
-from navsim.planner.grid import Occupancy, VoxelGrid, belief_radii
+from navsim.planner.grid import Occupancy, VoxelGrid
 from navsim.planner.plan import Plan, plan_path
 from navsim.scoring import OBSTACLE, TRAVERSABLE
 from navsim.scoring import UNSEEN as BELIEF_UNSEEN
@@ -240,23 +241,13 @@ class VoxelBelief:
         """Give objects ``changed`` their new labels (``labels`` holds every object's)."""
         if not changed.size:
             return BeliefUpdate.nothing()
-        held = labels[changed]
-        seen = held != UNSEEN
-        zone = np.where(seen, self.label_zone_m[held], np.nan)
-        radii = self.radii_m[changed]
-        flipped = self.occupancy.set(
-            changed, *belief_radii(radii, zone, self.body_m, self.grid.margin_m)
-        )
-        obstacle = ~np.isnan(zone)
-        newly = changed[obstacle & np.isnan(self.guard_m[changed])]
-        self.guard_m[changed] = np.where(
-            obstacle, self._contact_m[changed] + CONTACT_MARGIN_M, np.nan
-        )
-        self.zone_m[changed] = zone + radii
-        if obstacle.any():
-            self.reach_m = max(self.reach_m, float(np.nanmax(self.zone_m[changed])),
-                               float(np.nanmax(self.guard_m[changed])))  # fmt: skip
-        codes = np.where(seen, np.where(obstacle, OBSTACLE, TRAVERSABLE), BELIEF_UNSEEN)
+        changed = np.ascontiguousarray(changed, dtype=np.int64)
+        zone, blocking, body, newly, codes, reach = _take_labels(
+            changed, labels, self.label_zone_m, self.radii_m, self._contact_m, self.guard_m,
+            self.zone_m, self.body_m, self.grid.margin_m,
+        )  # fmt: skip
+        flipped = self.occupancy.set(changed, blocking, body)
+        self.reach_m = max(self.reach_m, reach)
         return BeliefUpdate(changed, codes, zone, bool(flipped), newly)
 
     def obstacle(self, index: int) -> bool:
@@ -375,3 +366,45 @@ class Stages:
         planner = None if self.planner is None else self.planner(scenario)
         controller = None if self.controller is None else self.controller(scenario)
         return planner, controller
+
+
+@numba.njit(cache=True)
+def _take_labels(changed, labels, label_zone, radii, contact, guard, zone_m, body_m, margin):
+    """``VoxelBelief.update`` but the occupancy, on the belief's arrays.
+
+    Per changed object: its believed standoff (NaN unless its label keeps a clearance), its
+    blocking and body radii for ``Occupancy.set`` (``belief_radii``), its guard body and zone
+    radius (written into ``guard`` and ``zone_m``). Returns (standoffs, blocking radii, body
+    radii, objects newly believed obstacles, belief codes, the largest zone or guard radius of
+    an obstacle among them or 0).
+    """
+    n = changed.shape[0]
+    zone = np.empty(n)
+    blocking = np.empty(n)
+    body = np.empty(n)
+    codes = np.empty(n, dtype=np.int64)
+    newly = np.empty(n, dtype=np.int64)
+    n_new = 0
+    reach = 0.0
+    for k in range(n):
+        i = changed[k]
+        held = labels[i]
+        z = label_zone[held] if held != UNSEEN else np.nan
+        zone[k] = z
+        r = radii[i]
+        if z == z:
+            blocking[k] = max(z, body_m) + r + margin  # np.fmax: NaN-free here
+            body[k] = r + body_m
+            codes[k] = OBSTACLE
+            if guard[i] != guard[i]:
+                newly[n_new] = i
+                n_new += 1
+            guard[i] = contact[i] + CONTACT_MARGIN_M
+            zone_m[i] = z + r
+            reach = max(reach, zone_m[i], guard[i])
+        else:
+            blocking[k] = body[k] = np.nan
+            codes[k] = TRAVERSABLE if held != UNSEEN else BELIEF_UNSEEN
+            guard[i] = np.nan
+            zone_m[i] = np.nan
+    return zone, blocking, body, newly[:n_new], codes, reach
