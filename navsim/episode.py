@@ -721,6 +721,7 @@ class SteadyLoop:
         self._sensor = (
             sampler._centres, sampler._reach_m, sampler._last_draw_m, sampler._index.arrays,
             sampler._tables, sampler.labels, sampler._uniforms, sampler._used, sampler.misses,
+            sampler._tilt_tables,
         )  # fmt: skip
         self._scorer_arrays = (
             scorer._centres, scorer._radii, scorer._zones, scorer._classes, scorer.min_surface_m,
@@ -831,6 +832,8 @@ class SteadyLoop:
             for i in changed.tolist():  # objects due, short of numbers: take them, fly on
                 sampler._take_ahead(i)
         # what the Python objects keep, as the Python loop would have left it
+        if sampler._tilted is not None:
+            sampler._tilted.push()
         sampler.draws += int(ints[loop.I_DRAWS])
         sampler.changes += int(ints[loop.I_CHANGES])
         if ints[loop.I_OBSERVED]:  # as the last observation left them

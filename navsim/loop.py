@@ -2,26 +2,26 @@
 
 Most control steps of an episode need no Python: the drone flies a plan it keeps, sees no
 label change, and nothing asks for a replan. For navsim's own stages (``LabelSensor`` without a
-field of view, occlusion or proposal, ``VoxelBelief``, ``GuardedTracker``, the scorer) and the
-compiled MuJoCo sub-steps, ``SteadyLoop.fly`` runs such steps back to back in one numba call
-(``fly_steady``): the sensor's draws, the tracker's command and guards, MuJoCo's sub-steps, the
-ground truth's score of each sub-step, the rest and no-progress rules, and the check that the
-plan has not run out. It hands over to the Python loop at the first step that needs it, at
-the phase the Python loop takes up:
+field of view or occlusion, drawing from its model or from a proposal; ``VoxelBelief``,
+``GuardedTracker``, the scorer) and the compiled MuJoCo sub-steps, ``SteadyLoop.fly`` runs
+such steps back to back in one numba call (``fly_steady``): the sensor's draws, the tracker's
+command and guards, MuJoCo's sub-steps, the ground truth's score of each sub-step, the rest and
+no-progress rules, and the check that the plan has not run out. It hands over to the Python
+loop at the first step that needs it, at the phase the Python loop takes up:
 
 - ``START``: nothing of the step is done (a replan is due, there is no plan, a late belief is
-  being reviewed, an object's numbers must be taken from its stream, or it is the first step);
+  being reviewed, or it is the first step);
 - ``OBSERVED``: the sensor has observed, and labels changed (the belief and the pilot's
-  decisions are Python's);
+  decisions are Python's; the step's command and physics come back here);
 - ``COMMANDED``: the command is chosen, and the physics window must move before the step;
 - ``TOUCHED``: MuJoCo's sub-steps ran into a contact (which object is read from MuJoCo's data);
 - ``ENDED``: the episode ended (goal, no progress, time limit).
 
 Every rule is the Python loop's, computed with the same operations in the same order, so the
 records are identical either way (tests compare both loops on every agent of the default
-scenario, on sensing options and on a windowed world). A user's planner works with it (plans
-are made in Python); a user's sensor, belief or controller, a trace, a proposal, RK4 or a
-missing MuJoCo C library take the Python loop for every step.
+scenario, on sensing options, proposals, a collision and a windowed world). A user's planner
+works with it (plans are made in Python); a user's sensor, belief or controller, a trace, RK4
+or a missing MuJoCo C library take the Python loop for every step.
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def fly_steady(ints, floats, vectors, sensor, scorer, groups, trapped_ids, fligh
     contact sub-step, the trapped objects, the position and velocity at the last step's start
     (empty if no step was begun)).
     """
-    sensed, reach, last_draw, sensor_index, tables, labels, uniforms, used, misses = sensor
+    sensed, reach, last_draw, sensor_index, tables, labels, uniforms, used, misses, tilt = sensor
     (centres, radii, zones, classes, out_min, belief, believed_zone, trapped, late, run,
      cause_steps, score_index) = scorer  # fmt: skip
     ids_id, ids_ood, ids_bg, zoned = groups
@@ -153,7 +153,7 @@ def fly_steady(ints, floats, vectors, sensor, scorer, groups, trapped_ids, fligh
             short, changed, drawn_now, missed_now, draws = _perceive(
             p, sensed, reach, floats[F_WIDEST], last_draw, sensor_index,
             floats[F_RANGE_M], floats[F_REDRAW_M], floats[F_COS_REDRAW], tables, floats[F_KEEP],
-            ints[I_REMEMBER] != 0, labels, uniforms, used, misses,
+            ints[I_REMEMBER] != 0, labels, uniforms, used, misses, tilt,
             )  # fmt: skip
             if short.shape[0]:
                 return SHORT, short, drawn, missed, accel, -1, trapped_ids, unbegun, unbegun

@@ -10,6 +10,7 @@ from navsim.agents import Agent, resolve_agent
 from navsim.config import PerceptionConfig, WorldConfig
 from navsim.episode import Autopilot, Episode, SteadyLoop, Trace, run_episode
 from navsim.perception.model import three_way
+from navsim.perception.proposal import tilt_for
 from navsim.physics import WINDOW_M
 from navsim.stages import GuardedTracker, VoxelPlanner
 from navsim.study.scenario import DEFAULT_SCENARIO, load_scenario
@@ -137,3 +138,50 @@ def test_a_hand_built_world_flies_the_same_both_ways():
     agent = resolve_agent("oracle")
     fast, slow = both_loops(PAPER.scenario, agent, 2, 0, world=world)
     assert fast == slow and fast["completed"]
+
+
+def tilted_twice(agent, proposal, n, seed, **options):
+    """(record, weight, tilted draws, label counts, stopped) under ``proposal``, both loops."""
+    out = []
+    for compiled in (True, False):
+        tilt = tilt_for(agent.model, proposal, **options)
+        result = run_episode(PAPER.scenario, agent, n_objects=n, seed=seed, tilt=tilt,
+                             compiled=compiled)  # fmt: skip
+        out.append((record(result), tilt.log_weight, tilt.tilted, tilt.counts.tolist(),
+                    tilt.stopped))  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize(
+    "options", [{}, {"once": True}, {"within_m": 12.0}], ids=["all", "once", "within"]
+)
+def test_a_proposal_draws_and_weighs_the_same_in_both_loops(options):
+    model = PAPER.agents["yolov8-aot-m0"].model
+    agent = Agent(model.name, model)
+    proposal = dataclasses.replace(model, matrix=np.full((3, 3), 1 / 3))
+    tilted = 0
+    for n, seed in ((60, 0), (120, 1)):
+        fast, slow = tilted_twice(agent, proposal, n, seed, **options)
+        assert fast == slow, (options, n, seed)  # the weight bit for bit, not approximately
+        tilted += fast[2]
+    assert tilted >= 2  # draws were tilted (with once: until the first error)
+
+
+def test_a_proposal_with_detection_and_range_tables_draws_the_same_in_both_loops():
+    model = dataclasses.replace(
+        PAPER.agents["yolov8-aot-m1"].model,
+        detection=np.array([[0.9, 0.6], [0.8, 0.5], [0.7, 0.4]]), detection_bins_m=(0, 15, 30),
+    )  # fmt: skip
+    agent = Agent(model.name, model)
+    proposal = dataclasses.replace(model, detection=np.array([[0.6, 0.4], [0.5, 0.3], [0.5, 0.2]]),
+                                   matrix=np.full((3, 3), 1 / 3))  # fmt: skip
+    fast, slow = tilted_twice(agent, proposal, 60, 3)
+    assert fast == slow and fast[2] > 10
+    nominal = tilt_for(model, proposal).drawing(nominal=True)  # a defensive mixture's P part
+    other = tilt_for(model, proposal).drawing(nominal=True)
+    results = [
+        run_episode(PAPER.scenario, agent, n_objects=60, seed=3, tilt=t, compiled=c)
+        for t, c in ((nominal, True), (other, False))
+    ]
+    assert record(results[0]) == record(results[1])
+    assert (nominal.log_weight, nominal.tilted) == (other.log_weight, other.tilted)

@@ -190,6 +190,25 @@ class TiltedDraws:
             with np.errstate(divide="ignore", invalid="ignore"):
                 self.hit_log_ratio = np.where(p == q, 0.0, np.log(p) - np.log(q)).tolist()
                 self.miss_log_ratio = np.where(p == q, 0.0, np.log1p(-p) - np.log1p(-q)).tolist()
+        self.kernel = self._kernel_tables(p_rows.shape)
+
+    def _kernel_tables(self, shape: tuple[int, int]) -> tuple:
+        """The tables and state a compiled sampler draws with (``kernel_tables``' layout)."""
+        tilt = self.tilt
+        state = np.array([tilt.log_weight])
+        counts = np.array([tilt.tilted, tilt.stopped], dtype=np.int64)
+        tables = kernel_tables(
+            self.rows, self.log_ratio, self.range_rows, self.range_log_ratio, self.detection,
+            self.hit_log_ratio, self.miss_log_ratio, shape,
+        )  # fmt: skip
+        flags = np.array([1, tilt.once], dtype=np.int64)
+        return (flags, tilt.within_m, state, counts, tilt.counts, np.asarray(self.right), *tables)
+
+    def push(self) -> None:
+        """Copy what compiled draws added (weight, tilted count, stop) into the ``Tilt``."""
+        _, _, state, counts, *_ = self.kernel
+        self.tilt.log_weight = float(state[0])
+        self.tilt.tilted, self.tilt.stopped = int(counts[0]), bool(counts[1])
 
     def detected(self, true_class: int, k: int, u: float) -> bool:
         """Whether the draw ``u`` is a detection under Q; its log ratio added."""
@@ -220,6 +239,34 @@ class TiltedDraws:
         if self.tilt.once and label != self.right[true_class]:
             self.tilt.stopped = True
         return label
+
+
+def kernel_tables(rows, log_ratio, range_rows, range_log_ratio, detection, hit, miss,
+                  shape) -> tuple:  # fmt: skip
+    """A proposal's tables as the compiled sampler takes them (empty where it has none).
+
+    (cumulative rows drawn from (3, L), their log ratios, per range bin both (B, 3, L),
+    detection probabilities drawn from (3, K), log ratios of a hit and of a miss (3, K)).
+    """
+    three, labels = shape
+    ranged = range_rows is not None
+    return (
+        np.asarray(rows, dtype=np.float64),
+        np.asarray(log_ratio, dtype=np.float64),
+        np.asarray(range_rows if ranged else np.zeros((0, three, labels)), dtype=np.float64),
+        np.asarray(range_log_ratio if ranged else np.zeros((0, three, labels)), np.float64),
+        np.asarray(detection if detection is not None else np.zeros((three, 0)), np.float64),
+        np.asarray(hit if hit is not None else np.zeros((three, 0)), dtype=np.float64),
+        np.asarray(miss if miss is not None else np.zeros((three, 0)), dtype=np.float64),
+    )
+
+
+NO_TILT = (
+    np.zeros(2, dtype=np.int64), math.inf, np.zeros(1), np.zeros(2, dtype=np.int64),
+    np.zeros((3, 0), dtype=np.int64), np.zeros(3, dtype=np.int64),
+    *kernel_tables(np.zeros((3, 0)), np.zeros((3, 0)), None, None, None, None, None, (3, 0)),
+)  # fmt: skip
+"""The compiled sampler's proposal argument when it draws from the model (flags[0] = 0)."""
 
 
 def right_labels(labels: tuple[str, ...]) -> tuple[int, ...] | None:

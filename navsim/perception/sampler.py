@@ -34,8 +34,9 @@ default no extra number is drawn, so episodes are bit-identical to the paper's s
 detection table of ones is the same as none.
 
 An object's numbers are taken from its stream ``UNIFORMS_AHEAD`` at a time (the same sequence
-as one call each), so that the sensor without a field of view, occlusion or a proposal perceives
-in one compiled call (``_perceive``); the other sensors draw the same numbers in Python.
+as one call each), so that the sensor without a field of view or occlusion perceives in one
+compiled call (``_perceive``), from the model or from a proposal; the other sensors draw the
+same numbers in Python.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ import numpy as np
 
 from navsim.config import PerceptionConfig
 from navsim.perception.model import PerceptionModel, range_bin, range_coverage_problem
-from navsim.perception.proposal import Tilt, TiltedDraws
+from navsim.perception.proposal import NO_TILT, Tilt, TiltedDraws
 from navsim.perception.sight import SightTest, occluders
 from navsim.seeding import object_rng
 from navsim.spatial import near_point
@@ -79,8 +80,8 @@ class LabelSampler:
             neither, the paper's sensor).
         tilt: draw from this proposal instead and fill in its weight
             (``navsim.perception.proposal``); None (default) draws from the model.
-        compiled: perceive in one compiled call where the sensor allows (no field of view,
-            occlusion or proposal); False: in Python, the same draws.
+        compiled: perceive in one compiled call where the sensor allows (no field of view or
+            occlusion); False: in Python, the same draws.
 
     Attributes:
         labels: (n,) the believed label index per object, or UNSEEN.
@@ -155,9 +156,10 @@ class LabelSampler:
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._uniforms = np.empty((n, UNIFORMS_AHEAD))
         self._used = np.full(n, UNIFORMS_AHEAD, dtype=np.int64)  # numbers used of each row
-        self._compiled = compiled and self._in_sight is None and self._tilted is None
+        self._compiled = compiled and self._in_sight is None
         if self._compiled:
             self._tables = _kernel_tables(world, self._cumulative, model)
+            self._tilt_tables = NO_TILT if self._tilted is None else self._tilted.kernel
         self.draws = 0
         self.changes = 0
         self.misses = np.zeros(n, dtype=np.int64)
@@ -225,12 +227,14 @@ class LabelSampler:
                 position, self._centres, self._reach_m, self._widest_m, self._last_draw_m,
                 self._index.arrays, config.range_m, config.redraw_distance_m, self._cos_redraw,
                 self._tables, self._keep, config.remember_out_of_range, self.labels,
-                self._uniforms, self._used, self.misses,
+                self._uniforms, self._used, self.misses, self._tilt_tables,
             )  # fmt: skip
             if not short.size:
                 break
             for i in short.tolist():  # nothing was changed: take their numbers, then again
                 self._take_ahead(i)
+        if self._tilted is not None:
+            self._tilted.push()
         self.draws += draws
         self.changes += changed.size
         self.drawn = drawn if drawn.size else _NONE
@@ -413,18 +417,23 @@ def _bin(edges, distance):
 
 @numba.njit(cache=True)
 def _perceive(position, centres, reach, widest, last_draw, index, range_m, redraw_m, cos_redraw,
-              tables, keep, remember, labels, uniforms, used, misses):  # fmt: skip
-    """``LabelSampler.perceive`` without a field of view, occlusion or proposal, in one call.
+              tables, keep, remember, labels, uniforms, used, misses, tilt):  # fmt: skip
+    """``LabelSampler.perceive`` without a field of view or occlusion, in one call.
 
     Each due object's numbers come from its row of ``uniforms`` (``used`` of them already
-    taken), in the order and under the rules of ``LabelSampler._draw``. When a due object has
-    fewer than ``_PER_DRAW`` numbers left, nothing is changed and those objects are returned
-    first, for the caller to refill their rows and call again.
+    taken), in the order and under the rules of ``LabelSampler._draw``, and, where ``tilt``
+    (``navsim.perception.proposal``'s kernel tables) is on and tilts the draw, of
+    ``LabelSampler._draw_tilted`` and ``TiltedDraws``: the detection and the label from the
+    proposal's tables, their log ratios added to the weight in draw order. When a due object
+    has fewer than ``_PER_DRAW`` numbers left, nothing is changed and those objects are
+    returned first, for the caller to refill their rows and call again.
 
     Returns (objects short of numbers, objects whose label changed, objects drawn, objects
     missed, labels drawn).
     """
     classes, rows, detection, detection_edges, range_rows, range_edges = tables
+    (flags, within, weight, tilted_counts, label_counts, right, q_rows, q_ratio, q_range_rows,
+     q_range_ratio, q_detection, hit_ratio, miss_ratio) = tilt  # fmt: skip
     near, in_range, due = _visibility(position, centres, reach, widest, last_draw, index,
                                       range_m, redraw_m, cos_redraw)  # fmt: skip
     ahead = uniforms.shape[1]
@@ -472,13 +481,23 @@ def _perceive(position, centres, reach, widest, last_draw, index, range_m, redra
         o1 = centres[i, 1] - position[1]
         o2 = centres[i, 2] - position[2]
         distance = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+        tilted = flags[0] != 0 and tilted_counts[1] == 0 and distance <= within
         if detection.shape[1]:
             b = _bin(detection_edges, distance) if detection_edges.shape[0] else 0
             p = detection[c, b]
             if p < 1.0:
                 u = uniforms[i, used[i]]
                 used[i] += 1
-                if not u < p:
+                hit = u < p
+                if tilted:  # TiltedDraws.detected
+                    hit = u < q_detection[c, b]
+                    ratio = hit_ratio[c, b] if hit else miss_ratio[c, b]
+                    if ratio != 0.0:
+                        weight[0] += ratio
+                        tilted_counts[0] += 1
+                    if not hit and flags[1]:
+                        tilted_counts[1] = 1
+                if not hit:
                     misses[i] += 1
                     missed[n_missed] = i
                     n_missed += 1
@@ -493,10 +512,14 @@ def _perceive(position, centres, reach, widest, last_draw, index, range_m, redra
             used[i] += 1
             if u < keep:
                 continue
+        ratios = q_ratio[c]
         if range_rows.shape[0]:
-            row = range_rows[_bin(range_edges, distance), c]
+            kb = _bin(range_edges, distance)
+            row = range_rows[kb, c]
+            if tilted:
+                row, ratios = q_range_rows[kb, c], q_range_ratio[kb, c]
         else:
-            row = rows[c]
+            row = q_rows[c] if tilted else rows[c]
         u = uniforms[i, used[i]]
         used[i] += 1
         label = n_labels - 1  # u at the rounding edge of the last cumulative sum
@@ -504,6 +527,13 @@ def _perceive(position, centres, reach, widest, last_draw, index, range_m, redra
             if u < row[j]:
                 label = j
                 break
+        if tilted:  # TiltedDraws.label
+            if ratios[label] != 0.0:
+                weight[0] += ratios[label]
+                tilted_counts[0] += 1
+            label_counts[c, label] += 1
+            if flags[1] and label != right[c]:
+                tilted_counts[1] = 1
         if label != labels[i]:
             labels[i] = label
             changed[n_changed] = i
