@@ -721,7 +721,7 @@ class SteadyLoop:
         self._sensor = (
             sampler._centres, sampler._reach_m, sampler._last_draw_m, sampler._index.arrays,
             sampler._tables, sampler.labels, sampler._uniforms, sampler._used, sampler.misses,
-            sampler._tilt_tables,
+            sampler._tilt_tables, sampler._sight_tables,
         )  # fmt: skip
         self._scorer_arrays = (
             scorer._centres, scorer._radii, scorer._zones, scorer._classes, scorer.min_surface_m,

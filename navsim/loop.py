@@ -1,8 +1,8 @@
 """The control loop's steady steps in one compiled call.
 
 Most control steps of an episode need no Python: the drone flies a plan it keeps, sees no
-label change, and nothing asks for a replan. For navsim's own stages (``LabelSensor`` without a
-field of view or occlusion, drawing from its model or from a proposal; ``VoxelBelief``,
+label change, and nothing asks for a replan. For navsim's own stages (``LabelSensor``, with any
+sensing option, drawing from its model or from a proposal; ``VoxelBelief``,
 ``GuardedTracker``, the scorer) and the compiled MuJoCo sub-steps, ``SteadyLoop.fly`` runs
 such steps back to back in one numba call (``fly_steady``): the sensor's draws, the tracker's
 command and guards, MuJoCo's sub-steps, the ground truth's score of each sub-step, the rest and
@@ -108,7 +108,8 @@ def fly_steady(ints, floats, vectors, sensor, scorer, groups, trapped_ids, fligh
     contact sub-step, the trapped objects, the position and velocity at the last step's start
     (empty if no step was begun)).
     """
-    sensed, reach, last_draw, sensor_index, tables, labels, uniforms, used, misses, tilt = sensor
+    (sensed, reach, last_draw, sensor_index, tables, labels, uniforms, used, misses, tilt,
+     sight) = sensor  # fmt: skip
     (centres, radii, zones, classes, out_min, belief, believed_zone, trapped, late, run,
      cause_steps, score_index) = scorer  # fmt: skip
     ids_id, ids_ood, ids_bg, zoned = groups
@@ -153,7 +154,7 @@ def fly_steady(ints, floats, vectors, sensor, scorer, groups, trapped_ids, fligh
             short, changed, drawn_now, missed_now, draws = _perceive(
             p, sensed, reach, floats[F_WIDEST], last_draw, sensor_index,
             floats[F_RANGE_M], floats[F_REDRAW_M], floats[F_COS_REDRAW], tables, floats[F_KEEP],
-            ints[I_REMEMBER] != 0, labels, uniforms, used, misses, tilt,
+            ints[I_REMEMBER] != 0, labels, uniforms, used, misses, tilt, sight, vectors[0],
             )  # fmt: skip
             if short.shape[0]:
                 return SHORT, short, drawn, missed, accel, -1, trapped_ids, unbegun, unbegun

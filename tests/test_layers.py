@@ -1,8 +1,8 @@
 """The import direction of the package, read from the source (every import, lazy ones too).
 
-cli -> figures -> study -> episode (and its compiled loop) -> the stages (world, physics, dynamics, scoring, perception,
-planner, agents) -> config, seeding, geometry. A module may import its own layer or a lower
-one, and no set of modules imports each other in a circle.
+cli -> figures -> study -> episode (and its compiled loop) -> the stages (world, physics,
+dynamics, scoring, perception, planner, agents) -> config, seeding, geometry. A module may
+import its own layer or a lower one, and no set of modules imports each other in a circle.
 """
 
 import ast

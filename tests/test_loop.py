@@ -60,9 +60,10 @@ def test_sensing_options_get_the_same_record_from_both_loops(agent):
         assert fast == slow, (agent.name, n, seed)
 
 
-def test_a_detection_table_gets_the_same_record_from_both_loops():
+def test_the_sensing_scenarios_agents_get_the_same_record_from_both_loops():
+    """Detection tables, a field of view, occlusion, and all of them together."""
     sensing = load_scenario(DEFAULT_SCENARIO.parent / "sensing.toml")
-    for name in ("oracle-detect", "m0-detect"):
+    for name in ("oracle-detect", "m0-detect", "m0-fov90", "m0-occluded", "oracle-all"):
         for n, seed in ((60, 0), (90, 5)):
             fast, slow = both_loops(sensing.scenario, sensing.agents[name], n, seed)
             assert fast == slow, (name, n, seed)

@@ -34,9 +34,9 @@ default no extra number is drawn, so episodes are bit-identical to the paper's s
 detection table of ones is the same as none.
 
 An object's numbers are taken from its stream ``UNIFORMS_AHEAD`` at a time (the same sequence
-as one call each), so that the sensor without a field of view or occlusion perceives in one
-compiled call (``_perceive``), from the model or from a proposal; the other sensors draw the
-same numbers in Python.
+as one call each), so that the sensor perceives in one compiled call (``_perceive``), with
+every option above, from the model or from a proposal; ``compiled=False`` draws the same
+numbers in Python.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ import numpy as np
 from navsim.config import PerceptionConfig
 from navsim.perception.model import PerceptionModel, range_bin, range_coverage_problem
 from navsim.perception.proposal import NO_TILT, Tilt, TiltedDraws
-from navsim.perception.sight import SightTest, occluders
+from navsim.perception.sight import SightTest, _in_sight, occluders
 from navsim.seeding import object_rng
 from navsim.spatial import near_point
 from navsim.world import World
@@ -80,8 +80,7 @@ class LabelSampler:
             neither, the paper's sensor).
         tilt: draw from this proposal instead and fill in its weight
             (``navsim.perception.proposal``); None (default) draws from the model.
-        compiled: perceive in one compiled call where the sensor allows (no field of view or
-            occlusion); False: in Python, the same draws.
+        compiled: perceive in one compiled call; False: in Python, the same draws.
 
     Attributes:
         labels: (n,) the believed label index per object, or UNSEEN.
@@ -156,10 +155,11 @@ class LabelSampler:
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._uniforms = np.empty((n, UNIFORMS_AHEAD))
         self._used = np.full(n, UNIFORMS_AHEAD, dtype=np.int64)  # numbers used of each row
-        self._compiled = compiled and self._in_sight is None
+        self._compiled = compiled
         if self._compiled:
             self._tables = _kernel_tables(world, self._cumulative, model)
             self._tilt_tables = NO_TILT if self._tilted is None else self._tilted.kernel
+            self._sight_tables = _sight_tables(self._in_sight, self._radii, world.index.arrays)
         self.draws = 0
         self.changes = 0
         self.misses = np.zeros(n, dtype=np.int64)
@@ -177,7 +177,7 @@ class LabelSampler:
         config = self._config
         position = np.asarray(position_m, dtype=np.float64)
         if self._compiled:
-            return self._perceive_compiled(position)
+            return self._perceive_compiled(position, heading)
         near, in_range, due = _visibility(
             position,
             self._centres,
@@ -219,15 +219,22 @@ class LabelSampler:
         self.changes += len(changed)
         return np.array(changed, dtype=np.int64)
 
-    def _perceive_compiled(self, position: np.ndarray) -> np.ndarray:
+    def _perceive_compiled(self, position: np.ndarray, heading: np.ndarray | None) -> np.ndarray:
         """``perceive`` in one compiled call, its objects' numbers taken ahead where short."""
         config = self._config
+        if heading is None:
+            if config.fov_deg < 360.0:
+                raise ValueError(
+                    f"a field of view of {config.fov_deg:g} degrees needs the sensor's heading"
+                )
+            heading = _NO_HEADING
         while True:
             short, changed, drawn, missed, draws = _perceive(
                 position, self._centres, self._reach_m, self._widest_m, self._last_draw_m,
                 self._index.arrays, config.range_m, config.redraw_distance_m, self._cos_redraw,
                 self._tables, self._keep, config.remember_out_of_range, self.labels,
                 self._uniforms, self._used, self.misses, self._tilt_tables,
+                self._sight_tables, np.asarray(heading, dtype=np.float64),
             )  # fmt: skip
             if not short.size:
                 break
@@ -382,6 +389,22 @@ def _visibility(position, centres, reach, widest, last_draw, index, range_m, red
     return among, in_range, due
 
 
+_NO_HEADING = np.zeros(3)
+
+
+def _sight_tables(test: SightTest | None, radii: np.ndarray, index: tuple) -> tuple:
+    """What ``_perceive`` tests the field of view and occlusion with (off without ``test``).
+
+    (flags: on, field of view, occlusion; cos of the half angle; radii; which objects occlude;
+    the index; the largest occluder radius), as ``SightTest`` keeps them.
+    """
+    if test is None:
+        none = np.zeros(len(radii), dtype=np.bool_)
+        return (np.zeros(3, dtype=np.int64), 1.0, radii, none, index, 0.0)
+    flags = np.array([1, test._check_fov, test._occlusion], dtype=np.int64)
+    return (flags, test._cos_half, test._radii, test._occluder, test._index, test._reach)
+
+
 def _kernel_tables(world: World, cumulative: np.ndarray, model: PerceptionModel | None) -> tuple:
     """What ``_perceive`` draws from, as arrays.
 
@@ -417,8 +440,12 @@ def _bin(edges, distance):
 
 @numba.njit(cache=True)
 def _perceive(position, centres, reach, widest, last_draw, index, range_m, redraw_m, cos_redraw,
-              tables, keep, remember, labels, uniforms, used, misses, tilt):  # fmt: skip
-    """``LabelSampler.perceive`` without a field of view or occlusion, in one call.
+              tables, keep, remember, labels, uniforms, used, misses, tilt, sight,
+              heading):  # fmt: skip
+    """``LabelSampler.perceive`` in one call.
+
+    Due objects out of the field of view about ``heading`` or hidden (``sight``: the
+    ``SightTest``'s tables, ``_sight_tables``) are not observed and stay due.
 
     Each due object's numbers come from its row of ``uniforms`` (``used`` of them already
     taken), in the order and under the rules of ``LabelSampler._draw``, and, where ``tilt``
@@ -432,6 +459,7 @@ def _perceive(position, centres, reach, widest, last_draw, index, range_m, redra
     missed, labels drawn).
     """
     classes, rows, detection, detection_edges, range_rows, range_edges = tables
+    sight_flags, cos_half, radii, occluder, sight_index, sight_reach = sight
     (flags, within, weight, tilted_counts, label_counts, right, q_rows, q_ratio, q_range_rows,
      q_range_ratio, q_detection, hit_ratio, miss_ratio) = tilt  # fmt: skip
     near, in_range, due = _visibility(position, centres, reach, widest, last_draw, index,
@@ -467,14 +495,22 @@ def _perceive(position, centres, reach, widest, last_draw, index, range_m, redra
                 last_draw[i, 0] = last_draw[i, 1] = last_draw[i, 2] = np.nan
                 changed[n_changed] = i
                 n_changed += 1
+    candidates = np.empty(count, dtype=np.int64)
+    count = 0
+    for k in range(near.shape[0]):
+        if due[k]:
+            candidates[count] = near[k]
+            count += 1
+    on, fov, occlusion = sight_flags[0] != 0, sight_flags[1] != 0, sight_flags[2] != 0
+    if on and count:  # out of view or hidden: not observed, still due
+        candidates = candidates[_in_sight(position, heading, centres, radii, occluder,
+                                          candidates, cos_half, fov, occlusion, sight_index,
+                                          sight_reach)]  # fmt: skip
     drawn = np.empty(count, dtype=np.int64)
     missed = np.empty(count, dtype=np.int64)
     n_drawn = n_missed = draws = 0
     n_labels = rows.shape[1]
-    for k in range(near.shape[0]):
-        if not due[k]:
-            continue
-        i = near[k]
+    for i in candidates:
         last_draw[i, 0], last_draw[i, 1], last_draw[i, 2] = position[0], position[1], position[2]
         c = classes[i]
         o0 = centres[i, 0] - position[0]

@@ -294,6 +294,9 @@ def test_the_model_type_checks_its_sensing_tables(sensing, words):
             PerceptionConfig(redraw_keep_probability=0.3, remember_out_of_range=False),
         ),
         ({}, PerceptionConfig(redraw_keep_probability=1.0, redraw_distance_m=2.0)),
+        ({}, PerceptionConfig(fov_deg=90.0)),
+        ({"detection": DETECTION, "detection_bins_m": EDGES},
+         PerceptionConfig(fov_deg=120.0, occlusion=True)),
     ],
 )  # fmt: skip
 def test_the_compiled_sampler_draws_what_the_python_one_draws(sensing, config):
@@ -306,9 +309,13 @@ def test_the_compiled_sampler_draws_what_the_python_one_draws(sensing, config):
         for compiled in (True, False)
     ]
     walk = np.cumsum(rng.normal(scale=1.5, size=(400, 3)), axis=0)
+    headings = [Heading(np.array([1.0, 0.0, 0.0]), 0.1) for _ in samplers]
     changes = 0
-    for position in walk:
-        out = [sampler.perceive(position) for sampler in samplers]
+    for position, velocity in zip(walk, np.diff(walk, axis=0, prepend=walk[:1]), strict=True):
+        out = [
+            sampler.perceive(position, heading.update(velocity))
+            for sampler, heading in zip(samplers, headings, strict=True)
+        ]
         np.testing.assert_array_equal(out[0], out[1])
         for name in ("labels", "drawn", "missed", "misses"):
             np.testing.assert_array_equal(*(getattr(s, name) for s in samplers))
