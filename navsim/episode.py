@@ -664,10 +664,13 @@ class Autopilot:
 
 
 class SteadyLoop:
-    """Flies an episode's steady steps in one compiled call; see the module docstring.
+    """Flies an episode's steady steps in one compiled call (``navsim.loop``).
 
     Use ``SteadyLoop.of(episode, pilot)``, which is None where a stage, a trace or the physics
-    rules the compiled loop out.
+    rules the compiled loop out. It hands the kernel the very arrays the episode's sensor,
+    belief, tracker, scorer and MuJoCo data hold, and copies the counters the kernel advanced
+    back into those objects at each hand-over: the kernel is their compiled twin, and
+    ``tests/test_loop.py`` holds the two to the same records.
     """
 
     def __init__(self, episode: Episode, pilot: Autopilot) -> None:
