@@ -242,8 +242,9 @@ class VoxelBelief:
         if not changed.size:
             return BeliefUpdate.nothing()
         changed = np.ascontiguousarray(changed, dtype=np.int64)
+        held = np.asarray(labels, dtype=np.int64)
         zone, blocking, body, newly, codes, reach = _take_labels(
-            changed, labels, self.label_zone_m, self.radii_m, self._contact_m, self.guard_m,
+            changed, held, self.label_zone_m, self.radii_m, self._contact_m, self.guard_m,
             self.zone_m, self.body_m, self.grid.margin_m,
         )  # fmt: skip
         flipped = self.occupancy.set(changed, blocking, body)
@@ -389,6 +390,8 @@ def _take_labels(changed, labels, label_zone, radii, contact, guard, zone_m, bod
     for k in range(n):
         i = changed[k]
         held = labels[i]
+        if held < UNSEEN or held >= label_zone.shape[0]:
+            raise IndexError("a label outside the model's label set")
         z = label_zone[held] if held != UNSEEN else np.nan
         zone[k] = z
         r = radii[i]

@@ -12,7 +12,7 @@ from navsim.episode import Autopilot, Episode, SteadyLoop, Trace, run_episode
 from navsim.perception.model import three_way
 from navsim.perception.proposal import tilt_for
 from navsim.physics import WINDOW_M
-from navsim.stages import GuardedTracker, VoxelPlanner
+from navsim.stages import GuardedTracker, VoxelBelief, VoxelPlanner
 from navsim.study.scenario import DEFAULT_SCENARIO, load_scenario
 from navsim.world import ID, OOD
 
@@ -186,3 +186,14 @@ def test_a_proposal_with_detection_and_range_tables_draws_the_same_in_both_loops
     ]
     assert record(results[0]) == record(results[1])
     assert (nominal.log_weight, nominal.tilted) == (other.log_weight, other.tilted)
+
+
+def test_a_label_outside_the_models_labels_is_refused_by_the_compiled_belief():
+    """The compiled bookkeeping checks its index as numpy would, instead of reading past it."""
+    world = make_world([((30.0, 40.0, 12.0), 1.0, ID)])
+    belief = VoxelBelief(PAPER.scenario, PAPER.agents["oracle"], world)
+    for label in (3, -2):
+        with pytest.raises(IndexError, match="label"):
+            belief.update(np.array([0]), np.array([label]))
+    update = belief.update(np.array([0]), np.array([0]))  # id: an obstacle with a zone
+    assert update.codes.tolist() == [2] and update.new_obstacles.tolist() == [0]
