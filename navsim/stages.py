@@ -30,7 +30,7 @@ from navsim.perception.model import episode_matrix
 from navsim.perception.proposal import Tilt
 from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.perception.sight import Heading
-from navsim.planner.grid import Occupancy, VoxelGrid
+from navsim.planner.grid import Occupancy, VoxelGrid, sphere_radii
 from navsim.planner.plan import Plan, plan_path
 from navsim.scoring import OBSTACLE, TRAVERSABLE
 from navsim.scoring import UNSEEN as BELIEF_UNSEEN
@@ -374,7 +374,7 @@ def _take_labels(changed, labels, label_zone, radii, contact, guard, zone_m, bod
     """``VoxelBelief.update`` but the occupancy, on the belief's arrays.
 
     Per changed object: its believed standoff (NaN unless its label keeps a clearance), its
-    blocking and body radii for ``Occupancy.set`` (``belief_radii``), its guard body and zone
+    blocking and body radii for ``Occupancy.set`` (``sphere_radii``), its guard body and zone
     radius (written into ``guard`` and ``zone_m``). Returns (standoffs, blocking radii, body
     radii, objects newly believed obstacles, belief codes, the largest zone or guard radius of
     an obstacle among them or 0).
@@ -395,9 +395,8 @@ def _take_labels(changed, labels, label_zone, radii, contact, guard, zone_m, bod
         z = label_zone[held] if held != UNSEEN else np.nan
         zone[k] = z
         r = radii[i]
+        blocking[k], body[k] = sphere_radii(z, r, body_m, margin)
         if z == z:
-            blocking[k] = max(z, body_m) + r + margin  # np.fmax: NaN-free here
-            body[k] = r + body_m
             codes[k] = OBSTACLE
             if guard[i] != guard[i]:
                 newly[n_new] = i
@@ -406,7 +405,6 @@ def _take_labels(changed, labels, label_zone, radii, contact, guard, zone_m, bod
             zone_m[i] = z + r
             reach = max(reach, zone_m[i], guard[i])
         else:
-            blocking[k] = body[k] = np.nan
             codes[k] = TRAVERSABLE if held != UNSEEN else BELIEF_UNSEEN
             guard[i] = np.nan
             zone_m[i] = np.nan

@@ -393,16 +393,14 @@ _NO_HEADING = np.zeros(3)
 
 
 def _sight_tables(test: SightTest | None, radii: np.ndarray, index: tuple) -> tuple:
-    """What ``_perceive`` tests the field of view and occlusion with (off without ``test``).
+    """What ``_perceive`` tests the field of view and occlusion with.
 
-    (flags: on, field of view, occlusion; cos of the half angle; radii; which objects occlude;
-    the index; the largest occluder radius), as ``SightTest`` keeps them.
+    ``SightTest.kernel_tables``; without a test the same layout, switched off.
     """
     if test is None:
         none = np.zeros(len(radii), dtype=np.bool_)
         return (np.zeros(3, dtype=np.int64), 1.0, radii, none, index, 0.0)
-    flags = np.array([1, test._check_fov, test._occlusion], dtype=np.int64)
-    return (flags, test._cos_half, test._radii, test._occluder, test._index, test._reach)
+    return test.kernel_tables()
 
 
 def _kernel_tables(world: World, cumulative: np.ndarray, model: PerceptionModel | None) -> tuple:

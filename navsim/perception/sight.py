@@ -105,6 +105,15 @@ class SightTest:
         self._cos_half = math.cos(math.radians(fov_deg / 2.0))
         self._occlusion = occlusion
 
+    def kernel_tables(self) -> tuple:
+        """What ``_in_sight`` tests with, for a compiled caller (``navsim.perception.sampler``).
+
+        (flags: on, field of view, occlusion; cos of the half angle; radii; which objects
+        occlude; the index's arrays; the largest occluder radius.)
+        """
+        flags = np.array([1, self._check_fov, self._occlusion], dtype=np.int64)
+        return (flags, self._cos_half, self._radii, self._occluder, self._index, self._reach)
+
     def __call__(
         self, position_m: np.ndarray, heading: np.ndarray | None, candidates: np.ndarray
     ) -> np.ndarray:

@@ -502,8 +502,25 @@ def belief_radii(
         where the zone is NaN. A clearance below the body is raised to it, so every free cell
         keeps the body constraint (``navsim.planner.plan.plan_path``).
     """
-    radii = np.asarray(radii_m, dtype=float)
-    zone = np.asarray(zone_m, dtype=float)
-    blocking = np.fmax(zone, body_m) + radii + margin_m
-    body = np.where(np.isnan(zone), np.nan, radii + body_m)
-    return np.where(np.isnan(zone), np.nan, blocking), body
+    radii, zone = np.broadcast_arrays(np.asarray(radii_m, dtype=float),
+                                      np.asarray(zone_m, dtype=float))  # fmt: skip
+    flat = np.ascontiguousarray(radii).ravel(), np.ascontiguousarray(zone).ravel()
+    blocking, body = _belief_radii(*flat, body_m, margin_m)
+    return blocking.reshape(radii.shape), body.reshape(radii.shape)
+
+
+@numba.njit(cache=True, inline="always")
+def sphere_radii(zone, radius, body_m, margin):
+    """``belief_radii`` of one object: (blocking, body) radii, both NaN where ``zone`` is NaN."""
+    if zone != zone:
+        return np.nan, np.nan
+    return max(zone, body_m) + radius + margin, radius + body_m
+
+
+@numba.njit(cache=True)
+def _belief_radii(radii, zone, body_m, margin):
+    blocking = np.empty(radii.shape[0])
+    body = np.empty(radii.shape[0])
+    for k in range(radii.shape[0]):
+        blocking[k], body[k] = sphere_radii(zone[k], radii[k], body_m, margin)
+    return blocking, body
