@@ -10,7 +10,10 @@ For each case (a model of benchmarks/models/, N = 15, the event unsafe) it runs,
   episodes is 1.96 sqrt(p (1 - p) / n));
 - the cross-entropy method with the chosen settings (``CE``) on seeds from 4,000,000 on, so
   its worlds are neither the reference's nor those the settings were chosen on; and, to show
-  what they change, the same with every draw tilted from the model alone (``CE_ALL_DRAWS``).
+  what they change, the same with every draw tilted from the model alone (``CE_ALL_DRAWS``);
+- first-mistake splitting (``SPLIT``) on 1,000 seeds from 5,000,000 on (its branching rule was
+  measured on seeds from 7,000,000: ``benchmarks/split_branches.py``); its episodes are all
+  its flights.
 
 It prints, per estimate, the probability and its interval, whether the reference lies in it,
 the episodes used and the plain Monte Carlo equivalent of its standard error, and writes them
@@ -47,6 +50,7 @@ CE = ["--method", "ce", "--rounds", "5", "--round-episodes", "200", "--episodes"
       "--once", "--defensive", "0.3", "--first-seed", "4000000"]  # fmt: skip
 CE_ALL_DRAWS = ["--method", "ce", "--rounds", "5", "--round-episodes", "200", "--episodes",
                 "2000", "--first-seed", "2000000"]  # fmt: skip
+SPLIT = ["--method", "split", "--episodes", "1000", "--first-seed", "5000000"]
 TARGET_COST_RATIO = 1.1
 
 
@@ -112,7 +116,7 @@ def main() -> None:
               f"[{reference['ci95'][0]:.3g}, {reference['ci95'][1]:.3g}] from "
               f"{reference['episodes']:,} episodes", flush=True)  # fmt: skip
         row = {**case, "reference": reference, "reference_commit": known["commit"], "estimates": {}}
-        for name, extra in (("ce", CE), ("ce-all-draws", CE_ALL_DRAWS)):
+        for name, extra in (("ce", CE), ("ce-all-draws", CE_ALL_DRAWS), ("split", SPLIT)):
             result = navsim_estimate(case, extra, store, args.jobs)
             low, high = result["ci95"]
             equivalent = result["mc_equivalent_episodes"]
@@ -122,8 +126,9 @@ def main() -> None:
             row["estimates"][name] = result
             shown = "-" if ratio is None else f"{ratio:.3g}x"
             inside = "inside" if low <= p <= high else "OUTSIDE"
+            spread = "seeds" if name == "split" else "ESS"
             print(f"  {name:>12}: {result['probability']:.3g} [{low:.3g}, {high:.3g}], "
-                  f"reference {inside}; {result['episodes']:,} episodes, ESS "
+                  f"reference {inside}; {result['episodes']:,} episodes, {spread} "
                   f"{result['ess']:.0f}; plain MC would need {shown} as many",
                   flush=True)  # fmt: skip
         rows.append(row)

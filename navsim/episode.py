@@ -44,6 +44,7 @@ from navsim.loop import (
 )
 from navsim.perception.proposal import Tilt
 from navsim.perception.sampler import UNSEEN
+from navsim.perception.split import Split
 from navsim.physics import Physics, StepRecord, physics_window
 from navsim.planner.feasibility import (
     decide,
@@ -202,6 +203,8 @@ class Episode:
         belief: what the labels make of it (default: ``VoxelBelief``).
         tilt: draw the default sensor's perception from this proposal and fill in the
             episode's weight (``navsim.perception.proposal``); None: from the model.
+        split: take this splitting flight's labels in the default sensor
+            (``navsim.perception.split``); None: those drawn.
 
     Raises:
         TypeError: an argument of the wrong type; ValueError: ``n_objects`` or ``seed`` < 0
@@ -220,6 +223,7 @@ class Episode:
         sensor: Sensor | None = None,
         belief: Belief | None = None,
         tilt: Tilt | None = None,
+        split: Split | None = None,
     ) -> None:
         for name, value, kind in (
             ("scenario", scenario, Scenario),
@@ -252,7 +256,7 @@ class Episode:
         self.physics = Physics(world, drone, window_m=physics_window(world))
         self.physics.reset(self.start_m)
         self.sensor = sensor or LabelSensor(
-            scenario, agent, world, n_objects=n_objects, seed=seed, tilt=tilt
+            scenario, agent, world, n_objects=n_objects, seed=seed, tilt=tilt, split=split
         )
         self.belief = belief or VoxelBelief(scenario, agent, world)
         self.scorer = GroundTruthScorer(
@@ -628,6 +632,8 @@ class Autopilot:
         self.stats.replans += 1
         self._need_plan = False
         self.plan, self._leaving = plan, None
+        if isinstance(episode.sensor, LabelSensor):  # a splitting flight logs by the plan
+            episode.sensor.follow(state.position_m[None] if plan is None else plan.waypoints_m)
         if plan is not None:
             if not plan.reaches_goal and grid is not None:
                 self._leaving = grid.cell_of(plan.waypoints_m[-1])
@@ -837,6 +843,8 @@ class SteadyLoop:
         # what the Python objects keep, as the Python loop would have left it
         if sampler._tilted is not None:
             sampler._tilted.push()
+        if sampler._split is not None:
+            sampler._split.push()
         sampler.draws += int(ints[loop.I_DRAWS])
         sampler.changes += int(ints[loop.I_CHANGES])
         if ints[loop.I_OBSERVED]:  # as the last observation left them
@@ -895,6 +903,7 @@ def run_episode(
     planner: Planner | None = None,
     controller: Controller | None = None,
     tilt: Tilt | None = None,
+    split: Split | None = None,
     compiled: bool = True,
 ) -> EpisodeResult:
     """Fly one mission and score it against the ground truth.
@@ -918,6 +927,8 @@ def run_episode(
             guarded tracker).
         tilt: draw the perception from this proposal (``navsim.perception.proposal``); its
             ``log_weight`` is the episode's log likelihood ratio afterwards.
+        split: take this splitting flight's labels (``navsim.perception.split``): its
+            ``log_weight`` and log are filled in.
         compiled: fly the steady steps in one compiled call where the stages allow
             (``navsim.loop``; the same record); False: every step in Python.
 
@@ -937,8 +948,9 @@ def run_episode(
             needs = "callable" if what == "__call__" else f"a {name} (with a {what} method)"
             raise TypeError(f"{name} must be None or {needs}, got {type(value).__name__}")
     episode = Episode(
-        scenario, agent, n_objects=n_objects, seed=seed, trace=trace, world=world, tilt=tilt
-    )
+        scenario, agent, n_objects=n_objects, seed=seed, trace=trace, world=world, tilt=tilt,
+        split=split,
+    )  # fmt: skip
     pilot = Autopilot(episode, planner=planner, controller=controller, on_plan=on_plan)
     return fly(episode, pilot, compiled=compiled)
 

@@ -16,6 +16,7 @@ _WORLD = 0
 _PERCEPTION = 1
 _OBJECT = 2
 _MIXTURE = 3
+_SPLIT = 4
 
 
 def as_generator(rng: int | np.random.Generator | None) -> np.random.Generator:
@@ -61,3 +62,8 @@ def object_rng(seed: int, n_objects: int, agent: str, index: int) -> np.random.G
 def mixture_rng(seed: int, n_objects: int, agent: str) -> np.random.Generator:
     """The stream that picks an importance-sampled episode's mixture component (estimate)."""
     return _generator(_sequence(seed, _MIXTURE, n_objects, *name_key(agent)))
+
+
+def split_rng(seed: int, n_objects: int, agent: str) -> np.random.Generator:
+    """The stream that picks which branches a splitting estimate flies (estimate)."""
+    return _generator(_sequence(seed, _SPLIT, n_objects, *name_key(agent)))

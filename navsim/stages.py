@@ -30,6 +30,7 @@ from navsim.perception.model import episode_matrix
 from navsim.perception.proposal import Tilt
 from navsim.perception.sampler import UNSEEN, LabelSampler
 from navsim.perception.sight import Heading
+from navsim.perception.split import Split
 from navsim.planner.grid import Occupancy, VoxelGrid, sphere_radii
 from navsim.planner.plan import Plan, plan_path
 from navsim.scoring import OBSTACLE, TRAVERSABLE
@@ -159,6 +160,7 @@ class LabelSensor:
         n_objects: N, for the streams.
         seed: the episode seed.
         tilt: draw from this proposal and fill in its weight (``navsim.perception.proposal``).
+        split: take this splitting flight's labels (``navsim.perception.split``).
     """
 
     def __init__(
@@ -170,15 +172,22 @@ class LabelSensor:
         n_objects: int,
         seed: int,
         tilt: Tilt | None = None,
+        split: Split | None = None,
     ) -> None:
         config = scenario.perception if agent.perception is None else agent.perception
         matrix = episode_matrix(agent.model, episode_rng(seed, n_objects, agent.name))
         self.sampler = LabelSampler(
-            world, matrix, config, seed=seed, agent=agent.name, model=agent.model, tilt=tilt
-        )
+            world, matrix, config, seed=seed, agent=agent.name, model=agent.model, tilt=tilt,
+            split=split,
+        )  # fmt: skip
         start = np.asarray(scenario.world.start_m, dtype=float)
         goal = np.asarray(scenario.world.goal_m, dtype=float)
         self.heading = Heading(goal - start, config.heading_min_speed_mps)
+        self.sampler.follow(np.stack([start, goal]))  # before the first plan: the straight line
+
+    def follow(self, waypoints_m: np.ndarray) -> None:
+        """The path the drone now flies (``LabelSampler.follow``)."""
+        self.sampler.follow(waypoints_m)
 
     @property
     def labels(self) -> np.ndarray:

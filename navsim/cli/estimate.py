@@ -41,7 +41,10 @@ def add_parser(subparsers) -> None:
             "the same labels), each weighed by its exact likelihood ratio (normal interval of "
             "the weighted mean). ce: the cross-entropy method learns that proposal first, in "
             "rounds whose elite came closest to the event (for unsafe: the smallest margin to "
-            "a true zone), then importance-samples with it. Prints the probability, its 95% "
+            "a true zone), then importance-samples with it. split: per seed, the flight whose "
+            "every label is right and a random share of those with one mistake, each weighed "
+            "by its exact probability (first-mistake splitting; --episodes counts seeds, every "
+            "flight is counted in the episodes used). Prints the probability, its 95% "
             "interval, the episodes used, the effective sample size and how many plain Monte "
             "Carlo episodes the same interval would take."
         ),
@@ -162,6 +165,11 @@ def _estimate(args: argparse.Namespace) -> int:
             raise UsageError(f"{COMMAND}: --proposal: {args.proposal}: {exc}") from None
     elif args.proposal is not None:
         raise UsageError(f"{COMMAND}: --proposal: only with --method is")
+    if args.method == "split":
+        for flag, value in (("--within", math.isfinite(args.within)), ("--once", args.once),
+                            ("--defensive", args.defensive > 0)):  # fmt: skip
+            if value:
+                raise UsageError(f"{COMMAND}: {flag}: not with --method split (no proposal)")
     if args.method == "ce":
         problem = proposal_problem(agent.model, agent.model)
         if problem is not None:

@@ -48,8 +48,9 @@ import numpy as np
 
 from navsim.config import PerceptionConfig
 from navsim.perception.model import PerceptionModel, range_bin, range_coverage_problem
-from navsim.perception.proposal import NO_TILT, Tilt, TiltedDraws
+from navsim.perception.proposal import NO_TILT, Tilt, TiltedDraws, right_labels
 from navsim.perception.sight import SightTest, _in_sight, occluders
+from navsim.perception.split import NO_SPLIT, Split, SplitDraws
 from navsim.seeding import object_rng
 from navsim.spatial import near_point
 from navsim.world import World
@@ -80,6 +81,8 @@ class LabelSampler:
             neither, the paper's sensor).
         tilt: draw from this proposal instead and fill in its weight
             (``navsim.perception.proposal``); None (default) draws from the model.
+        split: take the labels of this splitting flight instead of those drawn
+            (``navsim.perception.split``); not with ``tilt``.
         compiled: perceive in one compiled call; False: in Python, the same draws.
 
     Attributes:
@@ -91,7 +94,8 @@ class LabelSampler:
         missed: objects due, in sight and not detected at the last ``perceive``.
 
     Raises:
-        ValueError: when the model's range bins do not reach ``config.range_m``.
+        ValueError: when the model's range bins do not reach ``config.range_m``, or both
+            ``tilt`` and ``split`` are given.
     """
 
     def __init__(
@@ -104,6 +108,7 @@ class LabelSampler:
         agent: str,
         model: PerceptionModel | None = None,
         tilt: Tilt | None = None,
+        split: Split | None = None,
         compiled: bool = True,
     ) -> None:
         self._centres = np.ascontiguousarray(world.centres_m, dtype=np.float64).reshape(-1, 3)
@@ -147,6 +152,18 @@ class LabelSampler:
                 ]
                 self._range_bins = model.range_bins_m
         self._tilted = None if tilt is None else TiltedDraws(tilt, matrix, model)
+        self._split = None
+        if split is not None:
+            if tilt is not None:
+                raise ValueError("a splitting flight draws from the model: expected no tilt")
+            n_labels = np.shape(matrix)[1]
+            right = None if model is None else right_labels(model.labels)
+            if right is None:
+                right = tuple(np.argmax(np.asarray(matrix), axis=1).tolist())
+            offsets = self._radii + np.nan_to_num(np.asarray(world.zones_m, float), nan=0.0)
+            self._split = SplitDraws(split, matrix, right, offsets)
+            if not (-1 <= split.label < n_labels):
+                raise ValueError(f"split.label: {split.label}, expected a label index")
         self._seed = seed
         self._agent = agent
         n = world.n_objects
@@ -156,9 +173,13 @@ class LabelSampler:
         self._uniforms = np.empty((n, UNIFORMS_AHEAD))
         self._used = np.full(n, UNIFORMS_AHEAD, dtype=np.int64)  # numbers used of each row
         self._compiled = compiled
+        self._heading: np.ndarray | None = None  # the last perceive's (Python draws)
         if self._compiled:
             self._tables = _kernel_tables(world, self._cumulative, model)
-            self._tilt_tables = NO_TILT if self._tilted is None else self._tilted.kernel
+            self._tilt_tables = (
+                *(NO_TILT if self._tilted is None else self._tilted.kernel),
+                *(NO_SPLIT if self._split is None else self._split.kernel),
+            )
             self._sight_tables = _sight_tables(self._in_sight, self._radii, world.index.arrays)
         self.draws = 0
         self.changes = 0
@@ -178,6 +199,7 @@ class LabelSampler:
         position = np.asarray(position_m, dtype=np.float64)
         if self._compiled:
             return self._perceive_compiled(position, heading)
+        self._heading = None if heading is None else np.asarray(heading, dtype=np.float64)
         near, in_range, due = _visibility(
             position,
             self._centres,
@@ -219,6 +241,15 @@ class LabelSampler:
         self.changes += len(changed)
         return np.array(changed, dtype=np.int64)
 
+    def follow(self, waypoints_m: np.ndarray) -> None:
+        """Take the path now flown, (K, 3) (K = 1: a point).
+
+        A splitting flight logs how close each drawn object's zone comes to it; any other
+        sampler ignores it.
+        """
+        if self._split is not None:
+            self._split.follow(self._centres, waypoints_m)
+
     def _perceive_compiled(self, position: np.ndarray, heading: np.ndarray | None) -> np.ndarray:
         """``perceive`` in one compiled call, its objects' numbers taken ahead where short."""
         config = self._config
@@ -242,6 +273,8 @@ class LabelSampler:
                 self._take_ahead(i)
         if self._tilted is not None:
             self._tilted.push()
+        if self._split is not None:
+            self._split.push()
         self.draws += draws
         self.changes += changed.size
         self.drawn = drawn if drawn.size else _NONE
@@ -291,10 +324,20 @@ class LabelSampler:
                 distance = self._distance(i, position)
             row = self._range_rows[range_bin(self._range_bins, distance)][true_class]
         u = self._uniform(i)
-        for label, edge in enumerate(row):
+        label = self._n_labels - 1  # u at the rounding edge of the last cumulative sum
+        for j, edge in enumerate(row):
             if u < edge:
-                return label
-        return self._n_labels - 1  # u at the rounding edge of the last cumulative sum
+                label = j
+                break
+        if self._split is not None:
+            if distance is None:
+                distance = self._distance(i, position)
+            offset = self._centres[i] - position
+            along = float(offset @ self._heading) if self._heading is not None else 0.0
+            ahead = along / distance if distance > 0.0 else 0.0
+            label = self._split.take(i, true_class, label, distance, ahead)
+            self._split.push()
+        return label
 
     def _draw_tilted(self, i: int, position: np.ndarray) -> int | None:
         """``_draw`` with the detection and the label from the proposal, their ratios kept.
@@ -459,7 +502,9 @@ def _perceive(position, centres, reach, widest, last_draw, index, range_m, redra
     classes, rows, detection, detection_edges, range_rows, range_edges = tables
     sight_flags, cos_half, radii, occluder, sight_index, sight_reach = sight
     (flags, within, weight, tilted_counts, label_counts, right, q_rows, q_ratio, q_range_rows,
-     q_range_ratio, q_detection, hit_ratio, miss_ratio) = tilt  # fmt: skip
+     q_range_ratio, q_detection, hit_ratio, miss_ratio, split, split_weight, split_log_p,
+     split_right, split_classes, split_zones, split_plans, split_aheads, split_offsets,
+     split_object_plans) = tilt  # fmt: skip
     near, in_range, due = _visibility(position, centres, reach, widest, last_draw, index,
                                       range_m, redraw_m, cos_redraw)  # fmt: skip
     ahead = uniforms.shape[1]
@@ -568,6 +613,23 @@ def _perceive(position, centres, reach, widest, last_draw, index, range_m, redra
             label_counts[c, label] += 1
             if flags[1] and label != right[c]:
                 tilted_counts[1] = 1
+        if split[0]:  # SplitDraws.take
+            j, target = split[3], split[1]
+            if target < 0 or j < target:
+                if j < split_classes.shape[0]:
+                    split_classes[j] = c
+                    split_zones[j] = distance - split_offsets[i]
+                    split_plans[j] = split_object_plans[i]
+                    along = o0 * heading[0] + o1 * heading[1] + o2 * heading[2]
+                    split_aheads[j] = along / distance if distance > 0.0 else 0.0
+                else:
+                    split[4] = 1
+                label = split_right[c]
+                split_weight[0] += split_log_p[c, label]
+            elif j == target:
+                label = split[2]
+                split_weight[0] += split_log_p[c, label]
+            split[3] = j + 1
         if label != labels[i]:
             labels[i] = label
             changed[n_changed] = i

@@ -10,6 +10,13 @@ indicator, unbiased for any proposal that keeps possible what the model allows.
   event at all: 0 of n gives an upper end near 3.84 / n).
 - ``is``: episodes from a given proposal; the normal 95% interval of the weighted mean,
   p +- 1.96 sd(w f) / sqrt(n), its lower end clipped at 0.
+- ``split``: first-mistake splitting (``navsim.perception.split``): per seed, the spine (every
+  label right) and a random share of its branches (one mistake at one draw, then the model),
+  each branch chosen with the probability ``branch_probability`` gives from what the spine
+  logged of the draw and weighed by one over it; the seed's value Y = W f(spine) + sum over
+  the branches flown of W_b P_b(l) f(b, l) / pi_b is unbiased for the event's probability
+  given the world, and the estimate is the mean of Y over seeds with the normal 95% interval
+  p +- 1.96 sd(Y) / sqrt(n). Its episodes are all the flights, spines and branches.
 - ``ce``: the cross-entropy method learns the proposal first. Round k flies ``round_episodes``
   episodes under Q_k; they are ranked by how close they came to the event (``closeness``: 0
   for an episode with the event, else e.g. the smallest margin to a true zone); the elite are
@@ -39,7 +46,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from navsim.seeding import mixture_rng
+from navsim.config import TRUE_CLASSES
+from navsim.seeding import mixture_rng, split_rng
+
+BG_CLASS = TRUE_CLASSES.index("bg")
+"""The index of background among the true classes (``navsim.world.BG``)."""
 
 if TYPE_CHECKING:  # the episode's modules (MuJoCo among them) load only where one flies
     from navsim.agents import Agent
@@ -49,7 +60,7 @@ if TYPE_CHECKING:  # the episode's modules (MuJoCo among them) load only where o
     from navsim.world import World
 
 EVENTS = ("unsafe", "collision", "not_completed")
-METHODS = ("mc", "is", "ce")
+METHODS = ("mc", "is", "ce", "split")
 Z95 = 1.959963984540054
 """The two-sided 95% normal quantile."""
 
@@ -60,6 +71,27 @@ SMOOTHING = 0.7
 DEGENERATE = 1.0
 """An importance-sampling estimate whose effective sample size is below this many times its
 number of event episodes is flagged: its weights are so uneven that a few episodes decide it."""
+BRANCHING = (
+    (0.0, 12.0, 0.0, 1.0),
+    (3.0, 8.0, 0.0, 0.3),
+    (2.0, 4.0, -1.0, 0.1),
+)
+"""``split``'s branch probabilities, the first rule that holds: a draw of an object with a true
+zone (id, ood) whose plan gap is below the first number, zone gap below the second (metres)
+and heading cosine at least the third (``navsim.perception.split``) is branched with the
+fourth; any other draw with ``COLD``. A branch chosen with probability pi weighs 1 / pi.
+ASSUMPTION, chosen from a measurement (``benchmarks/split_branches.py``: near-oracle-3e-3 at
+N = 15, every branch of every known or unknown obstacle drawn with the path under 6 m and the
+drone under 16 m from its zone, 12,246 branches of seeds 7,000,000-7,000,299): a mislabel led
+to an unsafe episode in 84 of 106 branches whose path ran into the zone with the object ahead
+and the drone under 6 m from it, in 459 of 2,220 with the path 1-3 m from the zone, the object
+ahead and the drone 2-8 m away, in 59 of 5,752 with the object behind the drone, and in 26 of
+7,432 outside every rule. The probabilities follow roughly the square root of those rates,
+which for a given number of flights minimizes the variance the branches add; they were then
+compared on that data by the variance times the flights per seed."""
+COLD = 0.03
+"""``split``'s branch probability of a draw no rule of ``BRANCHING`` holds for (a background
+object's, which has no zone to enter, among them). ASSUMPTION, as ``BRANCHING``."""
 CHUNK = 500
 """Progress is reported every this many episodes."""
 FLOOR = 0.5
@@ -158,6 +190,85 @@ def fly(
     )
 
 
+def branch_probability(
+    true_class: int, zone_gap_m: float, plan_gap_m: float, ahead: float
+) -> float:
+    """The chance ``split`` flies the branches of a draw (``BRANCHING``, ``COLD``)."""
+    if true_class != BG_CLASS:
+        for plan_below, zone_below, ahead_at_least, probability in BRANCHING:
+            if plan_gap_m < plan_below and zone_gap_m < zone_below and ahead >= ahead_at_least:
+                return probability
+    return COLD
+
+
+@dataclass(frozen=True)
+class SplitSeed:
+    """One seed of a ``split`` estimate: its value and what it cost.
+
+    Attributes:
+        seed: the episode seed (and world).
+        value: Y, the seed's unbiased estimate of the event's probability given its world.
+        flights: the flights made (the spine and every branch flown).
+        events: how many of them had the event.
+        draws: the spine's label draws (the branches it could have flown).
+    """
+
+    seed: int
+    value: float
+    flights: int
+    events: int
+    draws: int
+
+
+def fly_split(
+    scenario: Scenario,
+    agent: Agent,
+    n_objects: int,
+    seed: int,
+    event: str,
+    world: World | None = None,
+) -> SplitSeed:
+    """Fly one seed's spine and the branches ``branch_probability`` picks; Y as ``split`` sums it.
+
+    Which branches are flown is drawn from ``split_rng(seed, N, agent)``, one number per label
+    draw of the spine, so the seed's flights and value are the same on any worker.
+
+    Raises:
+        RuntimeError: the spine made more label draws than ``navsim.perception.split`` logs.
+    """
+    from navsim.episode import run_episode
+    from navsim.perception.proposal import right_labels
+    from navsim.perception.split import SPLIT_LOG, Split
+
+    spine = Split()
+    record = run_episode(scenario, agent, n_objects=n_objects, seed=seed, split=spine, world=world)
+    if spine.overflow:
+        raise RuntimeError(f"seed {seed}: more than {SPLIT_LOG} label draws to split")
+    matrix = np.asarray(agent.model.matrix, dtype=float)
+    right = right_labels(agent.model.labels) or tuple(np.argmax(matrix, axis=1).tolist())
+    hit = happened(record, event)
+    value = math.exp(spine.log_weight) * hit
+    flights, events = 1, int(hit)
+    picks = split_rng(seed, n_objects, agent.name).random(spine.count)
+    for b in range(spine.count):
+        c = int(spine.classes[b])
+        chance = branch_probability(
+            c, float(spine.zone_gaps[b]), float(spine.plan_gaps[b]), float(spine.aheads[b])
+        )
+        if picks[b] >= chance:
+            continue
+        for label in range(matrix.shape[1]):
+            if label == right[c] or matrix[c, label] <= 0:
+                continue
+            branch = Split(target=b, label=label)
+            record = run_episode(scenario, agent, n_objects=n_objects, seed=seed, split=branch,
+                                 world=world)  # fmt: skip
+            hit = happened(record, event)
+            flights, events = flights + 1, events + int(hit)
+            value += math.exp(branch.log_weight) / chance * hit
+    return SplitSeed(seed=seed, value=value, flights=flights, events=events, draws=spine.count)
+
+
 @dataclass
 class Estimate:
     """A probability with its 95% interval and what it cost.
@@ -166,9 +277,11 @@ class Estimate:
         event, method: what was estimated, and how.
         probability: the estimate.
         ci95: its 95% interval (Wilson for mc, normal for is / ce).
-        episodes: the episodes flown for it, the cross-entropy rounds included.
+        episodes: the episodes flown for it, the cross-entropy rounds included (split: every
+            spine and branch).
         events: how many of the estimate's own episodes had the event.
-        ess: the effective sample size of the estimate's episodes, (sum w)^2 / sum w^2.
+        ess: the effective sample size of the estimate's episodes, (sum w)^2 / sum w^2
+            (split: the seeds, each one independent value).
         mc_equivalent_episodes: plain Monte Carlo episodes for the same standard error, or
             None where the estimate has none (no event seen).
         rounds: per cross-entropy round, its level and elite (empty for mc / is).
@@ -235,6 +348,18 @@ def summarize(event: str, method: str, flown: Sequence[Flown], *, spent: int) ->
     else:
         p, ci, se, ess = is_estimate(flags, [f.log_weight for f in flown])
     return Estimate(event, method, p, ci, spent, int(sum(flags)), ess, mc_equivalent(p, se))
+
+
+def summarize_split(event: str, seeds: Sequence[SplitSeed]) -> Estimate:
+    """The ``split`` estimate of ``seeds``: the mean of their values, the normal interval."""
+    values = np.array([s.value for s in seeds], dtype=float)
+    n = len(values)
+    p = float(values.mean())
+    se = float(values.std(ddof=1) / math.sqrt(n)) if n > 1 else math.inf
+    flights = int(sum(s.flights for s in seeds))
+    events = int(sum(s.events for s in seeds))
+    ci = (max(0.0, p - Z95 * se), p + Z95 * se)
+    return Estimate(event, "split", p, ci, flights, events, float(n), mc_equivalent(p, se))
 
 
 def ce_update(
@@ -383,6 +508,54 @@ class Runner:
         return [out[seed] for seed in seeds]
 
 
+def _split_key(runner: Runner, seed: int) -> str:
+    from navsim.study.store import code_version
+
+    rule = f"split|{BRANCHING!r}|{COLD!r}"
+    text = json.dumps(
+        [code_version(), runner.identity, runner.agent.name, runner.n_objects, rule, seed]
+    )
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def run_split(runner: Runner, seeds: Sequence[int]) -> list[SplitSeed]:
+    """Fly ``split``'s seeds (``fly_split``) through ``runner``'s store and workers.
+
+    ``runner.flown`` grows by every flight made (or read back); ``on_batch`` hears of every
+    ``CHUNK`` seeds done.
+    """
+    out: dict[int, SplitSeed] = {}
+    todo = []
+    for seed in seeds:
+        stored = None if runner.store is None else runner.store.get(_split_key(runner, seed))
+        if stored is None:
+            todo.append(seed)
+        else:
+            out[seed] = SplitSeed(**stored)
+    args = (runner.scenario, runner.agent, runner.n_objects)
+    if runner.jobs == 1:
+        results = (fly_split(*args, seed, runner.event, runner.world) for seed in todo)
+    else:
+        from joblib import Parallel, delayed
+
+        results = Parallel(n_jobs=runner.jobs, return_as="generator")(
+            delayed(fly_split)(*args, seed, runner.event, runner.world) for seed in todo
+        )
+    done = len(out)
+    for seed, flown in zip(todo, results, strict=True):
+        out[seed] = flown
+        if runner.store is not None:
+            runner.store.put(_split_key(runner, seed), asdict(flown))
+        done += 1
+        if runner.on_batch is not None and done % CHUNK == 0:
+            runner.on_batch(runner.flown + sum(out[s].flights for s in out))
+    ordered = [out[seed] for seed in seeds]
+    runner.flown += sum(s.flights for s in ordered)
+    if runner.on_batch is not None and len(seeds) % CHUNK:
+        runner.on_batch(runner.flown)
+    return ordered
+
+
 def _flown(record: dict) -> Flown:
     return Flown(**{**record, "counts": tuple(tuple(row) for row in record["counts"])})
 
@@ -408,7 +581,8 @@ def estimate(
     Args:
         runner: flies the episodes.
         method: "mc", "is" (with ``proposal``) or "ce".
-        episodes: the estimate's own episodes (after the cross-entropy rounds, for ce); or
+        episodes: the estimate's own episodes (after the cross-entropy rounds, for ce; the
+            seeds, for split); or
         until_rel_halfwidth: fly batches until the interval's half-width is at most this
             fraction of the estimate (and an event was seen), or ``max_episodes``.
         max_episodes: the most episodes of the estimate's own under ``until_rel_halfwidth``.
@@ -424,6 +598,9 @@ def estimate(
     Seeds: the cross-entropy rounds fly ``round_episodes`` seeds each from ``first_seed`` on
     (as far as they go), the estimate's own episodes the seeds after them.
     """
+    if method == "split":
+        return _estimate_split(runner, episodes, until_rel_halfwidth, max_episodes, batch,
+                               first_seed)  # fmt: skip
     p_rows = np.asarray(runner.agent.model.matrix, dtype=float)
     tilt, history, first = None, [], first_seed
     if method == "is":
@@ -470,22 +647,55 @@ def estimate(
     return result
 
 
+def _estimate_split(
+    runner: Runner,
+    seeds: int | None,
+    until_rel_halfwidth: float | None,
+    max_seeds: int,
+    batch: int,
+    first: int,
+) -> Estimate:
+    """``estimate``'s ``split``: ``seeds`` seeds, or batches until the half-width is reached."""
+    own: list[SplitSeed] = []
+    if seeds is not None:
+        own = run_split(runner, range(first, first + seeds))
+    else:
+        while len(own) < max_seeds:
+            size = min(batch, max_seeds - len(own))
+            own += run_split(runner, range(first + len(own), first + len(own) + size))
+            result = summarize_split(runner.event, own)
+            low, high = result.ci95
+            if result.events and (high - low) / 2 <= until_rel_halfwidth * result.probability:
+                break
+    return summarize_split(runner.event, own)
+
+
 def format_estimate(result: Estimate, *, agent: str, n_objects: int) -> str:
     """The lines ``navsim estimate`` prints."""
     low, high = result.ci95
-    interval = "Wilson" if result.method == "mc" else "normal interval of the weighted mean"
+    interval = {"mc": "Wilson", "split": "normal interval of the mean over seeds"}.get(
+        result.method, "normal interval of the weighted mean"
+    )
     lines = [
         f"P({result.event}) for {agent} at N = {n_objects} by {result.method}: "
         f"{result.probability:.3g}, 95% interval [{low:.3g}, {high:.3g}] ({interval})",
-        f"episodes {result.episodes:,} ({result.events:,} with the event among the estimate's "
-        f"own), effective sample size {result.ess:,.0f}",
     ]
+    if result.method == "split":
+        lines.append(
+            f"episodes {result.episodes:,} flown for {result.ess:,.0f} seeds (spines and "
+            f"branches; {result.events:,} with the event)"
+        )
+    else:
+        lines.append(
+            f"episodes {result.episodes:,} ({result.events:,} with the event among the "
+            f"estimate's own), effective sample size {result.ess:,.0f}"
+        )
     for r in result.rounds:
         lines.append(
             f"  cross-entropy round {r['round']}: level {r['level']:.3g}, elite {r['elite']}, "
             f"{r['events']} with the event"
         )
-    if result.method != "mc" and result.ess < DEGENERATE * result.events:
+    if result.method in ("is", "ce") and result.ess < DEGENERATE * result.events:
         lines.append(
             f"warning: the weights are degenerate (an effective sample size of {result.ess:,.0f} "
             f"for {result.events:,} episodes with the event): a few episodes carry the estimate "
