@@ -8,8 +8,10 @@ For each seed it flies the spine of ``navsim estimate --method split`` (every la
 of every draw of a known or unknown obstacle whose path came under 6 m and the drone under
 16 m from its true zone, and counts the branches that ended unsafe, by the plan gap, the
 zone gap and whether the object lay ahead (heading cosine >= 0). It prints those counts and
-the totals of the groups ``navsim.study.estimate.BRANCHING`` names. The default model is
-benchmarks/models/near-oracle-3e-3.toml; 300 seeds take about a minute on 2 cores.
+the totals by the rule of ``navsim.study.estimate.BRANCHING`` that picks each branch. Each
+branch reads its numbers after the mistake shifted as split flies it (``split_shift``). The
+default model is benchmarks/models/near-oracle-3e-3.toml; 300 seeds take about a minute on 2
+cores.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ def branches_of(model: str, n_objects: int, seed: int) -> list[tuple]:
     from navsim.config import Scenario
     from navsim.episode import run_episode
     from navsim.perception.split import Split
+    from navsim.seeding import split_shift
 
     agent, scenario = resolve_agent(model), Scenario()
     spine = Split()
@@ -45,7 +48,8 @@ def branches_of(model: str, n_objects: int, seed: int) -> list[tuple]:
         for label in range(3):
             if label == c:
                 continue
-            branch = Split(target=b, label=label)
+            shift = split_shift(seed, n_objects, agent.name, b, label)  # as split flies it
+            branch = Split(target=b, label=label, shift=shift)
             record = run_episode(scenario, agent, n_objects=n_objects, seed=seed, split=branch)
             out.append((plan, zone, ahead, bool(record.unsafe)))
     return out
@@ -80,18 +84,19 @@ def main() -> None:
         for i in range(len(PLAN_EDGES)):
             cells = (f"{unsafe[(i, j)]:4d}/{table[(i, j)]:<5d}" for j in range(len(ZONE_EDGES)))
             print(f"  plan < {PLAN_EDGES[i]:4g}: " + " ".join(cells))
-    groups = (
-        ("path into the zone, ahead, drone < 6 m", lambda p, z, a: p < 0 and z < 6 and a >= 0),
-        ("path 1-3 m from the zone, ahead, drone 2-8 m",
-         lambda p, z, a: 1 <= p < 3 and 2 <= z < 8 and a >= 0),
-        ("object behind", lambda p, z, a: a < 0),
-        ("outside every rule of BRANCHING",
-         lambda p, z, a: not ((p < 0 and z < 12 and a >= 0) or (p < 3 and z < 8 and a >= 0)
-                              or (p < 2 and z < 4))),
-    )  # fmt: skip
-    for name, rule in groups:
-        chosen = [b[3] for b in branches if rule(*b[:3])]
-        print(f"{name}: {sum(chosen):,} unsafe of {len(chosen):,} branches")
+    # the same branches grouped by the rule of BRANCHING that picks them (COLD: none)
+    from navsim.study.estimate import BRANCHING, COLD, branch_probability
+
+    names = [f"plan gap < {p:g} m, zone gap < {z:g} m, heading cosine >= {a:g} (chance {c:g})"
+             for p, z, a, c in BRANCHING] + [f"no rule (chance {COLD:g})"]  # fmt: skip
+    tiers = collections.defaultdict(list)
+    for plan, zone, ahead, bad in branches:
+        tier = next((k for k, (p, z, a, _) in enumerate(BRANCHING)
+                     if plan < p and zone < z and ahead >= a), len(BRANCHING))  # fmt: skip
+        assert branch_probability(1, zone, plan, ahead) == ([*BRANCHING, (0, 0, 0, COLD)])[tier][3]
+        tiers[tier].append(bad)
+    for k, name in enumerate(names):
+        print(f"{name}: {sum(tiers[k]):,} unsafe of {len(tiers[k]):,} branches")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ _PERCEPTION = 1
 _OBJECT = 2
 _MIXTURE = 3
 _SPLIT = 4
+_SHIFT = 5
 
 
 def as_generator(rng: int | np.random.Generator | None) -> np.random.Generator:
@@ -67,3 +68,10 @@ def mixture_rng(seed: int, n_objects: int, agent: str) -> np.random.Generator:
 def split_rng(seed: int, n_objects: int, agent: str) -> np.random.Generator:
     """The stream that picks which branches a splitting estimate flies (estimate)."""
     return _generator(_sequence(seed, _SPLIT, n_objects, *name_key(agent)))
+
+
+def split_shift(seed: int, n_objects: int, agent: str, draw: int, label: int) -> float:
+    """The shift in [0, 1) of a splitting estimate's branch (its mistake ``label`` at ``draw``)."""
+    return float(
+        _generator(_sequence(seed, _SHIFT, n_objects, *name_key(agent), draw, label)).random()
+    )

@@ -297,7 +297,8 @@ class LabelSampler:
             self._take_ahead(i)
             used = 0
         self._used[i] = used + 1
-        return float(self._uniforms[i, used])
+        u = float(self._uniforms[i, used])
+        return u if self._split is None else self._split.continued(u)
 
     def _draw(self, i: int, position: np.ndarray) -> int | None:
         """One due draw of object ``i``: its new label, or None when it was not detected."""
@@ -479,6 +480,16 @@ def _bin(edges, distance):
     return k
 
 
+@numba.njit(cache=True, inline="always")
+def _continued(u, split, split_weight):
+    """``SplitDraws.continued``: a number shifted by the branch's shift after its mistake."""
+    if split[0] and 0 <= split[1] < split[3]:
+        u += split_weight[1]
+        if u >= 1.0:
+            u -= 1.0
+    return u
+
+
 @numba.njit(cache=True)
 def _perceive(position, centres, reach, widest, last_draw, index, range_m, redraw_m, cos_redraw,
               tables, keep, remember, labels, uniforms, used, misses, tilt, sight,
@@ -565,7 +576,7 @@ def _perceive(position, centres, reach, widest, last_draw, index, range_m, redra
             b = _bin(detection_edges, distance) if detection_edges.shape[0] else 0
             p = detection[c, b]
             if p < 1.0:
-                u = uniforms[i, used[i]]
+                u = _continued(uniforms[i, used[i]], split, split_weight)
                 used[i] += 1
                 hit = u < p
                 if tilted:  # TiltedDraws.detected
@@ -587,7 +598,7 @@ def _perceive(position, centres, reach, widest, last_draw, index, range_m, redra
         if keep > 0.0 and labels[i] != UNSEEN:
             if keep >= 1.0:
                 continue
-            u = uniforms[i, used[i]]
+            u = _continued(uniforms[i, used[i]], split, split_weight)
             used[i] += 1
             if u < keep:
                 continue
@@ -599,7 +610,7 @@ def _perceive(position, centres, reach, widest, last_draw, index, range_m, redra
                 row, ratios = q_range_rows[kb, c], q_range_ratio[kb, c]
         else:
             row = q_rows[c] if tilted else rows[c]
-        u = uniforms[i, used[i]]
+        u = _continued(uniforms[i, used[i]], split, split_weight)
         used[i] += 1
         label = n_labels - 1  # u at the rounding edge of the last cumulative sum
         for j in range(n_labels):

@@ -19,8 +19,12 @@ instead of waiting for them to happen.
 
 A ``Split`` makes one such flight. Each label is still drawn from the object's stream (the
 same number is used whatever label is taken), so the streams stay aligned; detection draws
-and keep decisions stay the model's. ``log_weight`` sums log P of the labels taken in place
-of the drawn ones: log W for the spine, log (W_b P_b(l)) for a branch.
+and keep decisions stay the model's. After its mistake a branch reads every number of every
+stream shifted by its own ``shift`` (u + shift, modulo 1): still independent uniforms, so its
+continuation is the model's, but not the same continuation in every branch of a seed (which
+would let one later mistake of the streams decide all of them at once). ``log_weight`` sums
+log P of the labels taken in place of the drawn ones: log W for the spine, log (W_b P_b(l))
+for a branch.
 """
 
 from __future__ import annotations
@@ -60,6 +64,7 @@ class Split:
         target: the label draw (in draw order, from 0) that takes the mistake ``label``;
             -1 for the spine (every label draw takes the right label).
         label: the mistake's label index (a branch), or -1.
+        shift: in [0, 1), added (modulo 1) to every number drawn after the mistake.
         log_weight: sum of log P of the labels taken in place of the drawn ones (natural log).
         count: label draws made so far.
         overflow: more label draws than ``SPLIT_LOG`` were made before the target.
@@ -74,6 +79,7 @@ class Split:
 
     target: int = -1
     label: int = -1
+    shift: float = 0.0
     log_weight: float = 0.0
     count: int = 0
     overflow: bool = False
@@ -109,7 +115,7 @@ class SplitDraws:
         self.object_plan_gaps = np.zeros(len(self.offsets_m))
         self.state = np.array([1, split.target, split.label, split.count, split.overflow],
                               dtype=np.int64)  # fmt: skip
-        self.weight = np.array([split.log_weight])
+        self.weight = np.array([split.log_weight, split.shift])
         self.kernel = (
             self.state, self.weight, self.log_p, self.right, split.classes, split.zone_gaps,
             split.plan_gaps, split.aheads, self.offsets_m, self.object_plan_gaps,
@@ -143,6 +149,15 @@ class SplitDraws:
         state[3] = j + 1
         return label
 
+    def continued(self, u: float) -> float:
+        """A stream's number ``u`` as the flight reads it: shifted after the mistake."""
+        state = self.state
+        if 0 <= state[1] < state[3]:
+            u += float(self.weight[1])
+            if u >= 1.0:
+                u -= 1.0
+        return u
+
     def push(self) -> None:
         """Copy the count, the overflow and the weight into the ``Split``."""
         self.split.count, self.split.overflow = int(self.state[3]), bool(self.state[4])
@@ -150,7 +165,7 @@ class SplitDraws:
 
 
 NO_SPLIT = (
-    np.zeros(5, dtype=np.int64), np.zeros(1), np.zeros((3, 0)), np.zeros(3, dtype=np.int64),
+    np.zeros(5, dtype=np.int64), np.zeros(2), np.zeros((3, 0)), np.zeros(3, dtype=np.int64),
     np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0),
     np.zeros(0),
 )  # fmt: skip

@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from navsim.config import TRUE_CLASSES
-from navsim.seeding import mixture_rng, split_rng
+from navsim.seeding import mixture_rng, split_rng, split_shift
 
 BG_CLASS = TRUE_CLASSES.index("bg")
 """The index of background among the true classes (``navsim.world.BG``)."""
@@ -73,22 +73,24 @@ DEGENERATE = 1.0
 number of event episodes is flagged: its weights are so uneven that a few episodes decide it."""
 BRANCHING = (
     (0.0, 12.0, 0.0, 1.0),
-    (3.0, 8.0, 0.0, 0.3),
+    (0.0, 20.0, 0.0, 0.3),
+    (4.0, 8.0, 0.0, 0.3),
     (2.0, 4.0, -1.0, 0.1),
 )
 """``split``'s branch probabilities, the first rule that holds: a draw of an object with a true
 zone (id, ood) whose plan gap is below the first number, zone gap below the second (metres)
 and heading cosine at least the third (``navsim.perception.split``) is branched with the
 fourth; any other draw with ``COLD``. A branch chosen with probability pi weighs 1 / pi.
-ASSUMPTION, chosen from a measurement (``benchmarks/split_branches.py``: near-oracle-3e-3 at
+ASSUMPTION, chosen from measurements. ``benchmarks/split_branches.py`` (near-oracle-3e-3 at
 N = 15, every branch of every known or unknown obstacle drawn with the path under 6 m and the
-drone under 16 m from its zone, 12,246 branches of seeds 7,000,000-7,000,299): a mislabel led
-to an unsafe episode in 84 of 106 branches whose path ran into the zone with the object ahead
-and the drone under 6 m from it, in 459 of 2,220 with the path 1-3 m from the zone, the object
-ahead and the drone 2-8 m away, in 59 of 5,752 with the object behind the drone, and in 26 of
-7,432 outside every rule. The probabilities follow roughly the square root of those rates,
-which for a given number of flights minimizes the variance the branches add; they were then
-compared on that data by the variance times the flights per seed."""
+drone under 16 m from its zone, 12,246 branches of seeds 7,000,000-7,000,299) found an unsafe
+episode after 90 of 184 branches of the first rule, 1 of 52 of the second (which reaches
+16 m there), 559 of 3,422 of the third, 56 of 1,588 of the fourth and 36 of 7,000 of none.
+The chances follow roughly the square root of those rates, which for a given number of
+flights minimizes the variance the branches add; the second rule and the third's 4 m were
+added after the branches that ended unsafe on seeds 5,000,000-5,000,999 with a chance of
+``COLD``. (A branch's terms carry its mistake's small probability, so the rare ones cost
+few flights and add little variance.)"""
 COLD = 0.03
 """``split``'s branch probability of a draw no rule of ``BRANCHING`` holds for (a background
 object's, which has no zone to enter, among them). ASSUMPTION, as ``BRANCHING``."""
@@ -231,7 +233,8 @@ def fly_split(
     """Fly one seed's spine and the branches ``branch_probability`` picks; Y as ``split`` sums it.
 
     Which branches are flown is drawn from ``split_rng(seed, N, agent)``, one number per label
-    draw of the spine, so the seed's flights and value are the same on any worker.
+    draw of the spine, and each branch's shift from ``split_shift``, so the seed's flights and
+    value are the same on any worker.
 
     Raises:
         RuntimeError: the spine made more label draws than ``navsim.perception.split`` logs.
@@ -260,7 +263,8 @@ def fly_split(
         for label in range(matrix.shape[1]):
             if label == right[c] or matrix[c, label] <= 0:
                 continue
-            branch = Split(target=b, label=label)
+            shift = split_shift(seed, n_objects, agent.name, b, label)
+            branch = Split(target=b, label=label, shift=shift)
             record = run_episode(scenario, agent, n_objects=n_objects, seed=seed, split=branch,
                                  world=world)  # fmt: skip
             hit = happened(record, event)
