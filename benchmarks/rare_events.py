@@ -11,7 +11,7 @@ For each case (a model of benchmarks/models/, N = 15, the event unsafe) it runs,
 - the cross-entropy method with the chosen settings (``CE``) on seeds from 4,000,000 on, so
   its worlds are neither the reference's nor those the settings were chosen on; and, to show
   what they change, the same with every draw tilted from the model alone (``CE_ALL_DRAWS``);
-- first-mistake splitting (``SPLIT``) on 1,000 seeds from 8,000,000 on (its branching rule was
+- first-mistake splitting (``SPLIT``) on 3,000 seeds from 8,000,000 on (its branching rule was
   chosen on seeds from 5,000,000 and 7,000,000: ``benchmarks/split_branches.py``); its
   episodes are all its flights.
 
@@ -50,7 +50,7 @@ CE = ["--method", "ce", "--rounds", "5", "--round-episodes", "200", "--episodes"
       "--once", "--defensive", "0.3", "--first-seed", "4000000"]  # fmt: skip
 CE_ALL_DRAWS = ["--method", "ce", "--rounds", "5", "--round-episodes", "200", "--episodes",
                 "2000", "--first-seed", "2000000"]  # fmt: skip
-SPLIT = ["--method", "split", "--episodes", "1000", "--first-seed", "8000000"]
+SPLIT = ["--method", "split", "--episodes", "3000", "--first-seed", "8000000"]
 TARGET_COST_RATIO = 1.1
 
 

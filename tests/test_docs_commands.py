@@ -108,9 +108,9 @@ NOT_RUN = [
     ),
     (r"^navsim view\b", "opens a window: needs a display"),
     (
-        r"^navsim estimate .*(--method ce|--until-rel-halfwidth)",
-        "thousands of episodes: tests/study/test_estimate.py runs ce on a toy world with a known "
-        "answer and through the command on a small budget",
+        r"^navsim estimate .*(--method ce|--method split|--until-rel-halfwidth)",
+        "thousands of episodes: tests/study/test_estimate.py runs ce, tests/study/test_split.py "
+        "split, on a toy world with a known answer and through the command on a small budget",
     ),
     (
         r"^navsim render\b",
