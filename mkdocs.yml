@@ -90,7 +90,7 @@ nav:
       - Run a sweep on Dask: how-to/dask.md
       - Kilometre worlds: how-to/kilometre-worlds.md
       - "Editor support: the file schemas": how-to/schemas.md
-      - "Rare unsafe events: importance sampling": how-to/rare-events.md
+      - "Rare unsafe events: importance sampling and splitting": how-to/rare-events.md
   - Explanations:
       - The simulation contract: design.md
       - How an episode works: explanations/episode.md

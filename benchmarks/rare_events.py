@@ -16,11 +16,14 @@ For each case (a model of benchmarks/models/, N = 15, the event unsafe) it runs,
   episodes are all its flights.
 
 It prints, per estimate, the probability and its interval, whether the reference lies in it,
-the episodes used and the plain Monte Carlo equivalent of its standard error, and writes them
-to --out. The references take about an hour on 2 cores: --store keeps every episode (a rerun
-at the same commit reads them back), and --references names a file of them: read when it
-exists (with the commit they were flown at), else written, so the estimates can be rerun at a
-later commit without flying the references again. Then the cost of a weighted episode:
+whether the estimate lies in the reference's interval, the two-sample z of their difference
+(each standard error taken as a quarter of its 95% interval's width: |z| < 1.96 is agreement
+within both uncertainties), the episodes used and the plain Monte Carlo equivalent of its
+standard error, and writes them to --out. The references take about an hour on 2 cores:
+--store keeps every episode (a rerun at the same commit reads them back), and --references
+names a file of them: read when it exists (with the commit they were flown at), else
+written, so the estimates can be rerun at a later commit without flying the references
+again. Then the cost of a weighted episode:
 yolov8-aot-m0 at N = 60, seeds 0-9, each flown without a tilt and with a tilt equal to the
 model (weight 1, every label drawn through the proposal), alternating, after a warm-up; the
 ratio of the median wall times (the target: at most 1.1).
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import subprocess
 import sys
@@ -122,10 +126,18 @@ def main() -> None:
             equivalent = result["mc_equivalent_episodes"]
             ratio = None if equivalent is None else equivalent / result["episodes"]
             result["reference_inside"] = low <= p <= high
+            ref_low, ref_high = reference["ci95"]
+            result["inside_reference"] = ref_low <= result["probability"] <= ref_high
+            spread = math.hypot((high - low) / 3.92, (ref_high - ref_low) / 3.92)
+            result["z_vs_reference"] = (result["probability"] - p) / spread
             result["fewer_than_mc"] = ratio
             row["estimates"][name] = result
             shown = "-" if ratio is None else f"{ratio:.3g}x"
             inside = "inside" if low <= p <= high else "OUTSIDE"
+            inside += (
+                f", estimate {'inside' if result['inside_reference'] else 'OUTSIDE'} the "
+                f"reference's, z {result['z_vs_reference']:+.2f}"
+            )
             spread = "seeds" if name == "split" else "ESS"
             print(f"  {name:>12}: {result['probability']:.3g} [{low:.3g}, {high:.3g}], "
                   f"reference {inside}; {result['episodes']:,} episodes, {spread} "
