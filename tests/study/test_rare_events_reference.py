@@ -23,11 +23,26 @@ def test_the_page_quotes_the_validation_file():
             inside = low <= reference["probability"] <= high
             assert inside == estimate["reference_inside"]
             assert f"{estimate['fewer_than_mc']:.2g}x the episodes" in page
+            assert f"z {estimate['z_vs_reference']:+.2f}" in page
+            assert (abs(estimate["z_vs_reference"]) < 1.96) == ("disagrees" not in quoted_row(
+                page, quoted))  # fmt: skip
     assert f"{data['weighted_cost_ratio']:.2f}x the median wall time" in page
     assert data["weighted_cost_ratio"] <= 1.1
 
 
-def test_the_readme_quotes_the_savings_of_the_chosen_settings():
+def quoted_row(page: str, quoted: str) -> str:
+    """The part of the page from ``quoted`` to the end of its table cell."""
+    start = page.index(quoted)
+    return page[start : page.index("|", start)]
+
+
+def test_the_readme_quotes_the_savings_of_split():
     data = json.loads(VALIDATION.read_text())
-    savings = sorted(case["estimates"]["ce"]["fewer_than_mc"] for case in data["cases"])
-    assert f"so far {savings[0]:.2g}-{savings[-1]:.2g}x fewer episodes" in README.read_text()
+    cases = sorted(data["cases"], key=lambda case: -case["estimates"]["split"]["probability"])
+    quoted = ", ".join(
+        f"{case['estimates']['split']['fewer_than_mc']:.2g}x"
+        + (" fewer episodes than plain Monte Carlo" if k == 0 else "")
+        + f" at {case['estimates']['split']['probability']:.1e}".replace("e-0", "e-")
+        for k, case in enumerate(cases)
+    )
+    assert f"(unbiased; {quoted})" in README.read_text()
