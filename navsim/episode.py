@@ -27,7 +27,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from navsim import loop, scoring
+from navsim import kernels, loop, scoring
 from navsim.agents import Agent
 from navsim.config import TRUE_CLASSES, Scenario
 from navsim.dynamics import braking_clears
@@ -74,6 +74,8 @@ from navsim.stages import (
     VoxelPlanner,
 )
 from navsim.world import World, scenario_world
+
+kernels.drop_stale()  # before any kernel loads: none made from other sources (navsim.kernels)
 
 
 @dataclass

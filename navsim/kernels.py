@@ -7,6 +7,12 @@ it in about a second. A sweep's workers would otherwise each compile the same ke
 silently, so ``navsim sweep`` first says so and compiles them in its own process
 (``compile_for``), and commands that compile as they go say so first (``announce``).
 
+numba checks only the source file of a cached function, so a kernel that calls another
+module's kernel (``navsim.loop.fly_steady`` calls the sampler's, the physics', the scorer's)
+would keep its machine code when only the other file changed. ``drop_stale`` guards against
+that: when any navsim source differs from the stamp kept beside a cache folder, it removes
+that folder's cached kernels first, and numba compiles them again.
+
 Whether the cache holds a module's kernels is read from numba's cache index (a private part of
 numba, read only): a module counts as cached when at least one of its kernels has an index
 entry for the module's current source (numba drops the entries of an edited file; kernels that
@@ -16,10 +22,12 @@ answer is "unknown", and nothing is announced.
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import sys
 import time
 from collections.abc import Iterable
+from pathlib import Path
 from typing import TextIO
 
 EPISODE_MODULES = (
@@ -51,6 +59,19 @@ CHECK_MODULES = (
 )
 """The modules whose kernels ``navsim check-planner`` calls."""
 
+KERNEL_MODULES = (
+    *EPISODE_MODULES,
+    "navsim.perception.sight",
+    "navsim.planner.feasibility",
+    "navsim.planner.check.space",
+)
+"""Every module that defines cached kernels (``drop_stale`` looks after those imported)."""
+
+STAMP = "navsim-sources.stamp"
+"""The file beside a cache folder's kernels that names the navsim sources they were made from."""
+
+_fresh: set[str] = set()  # cache folders this process has already checked
+
 COMPILE_LINE = (
     "navsim: compiling navsim's kernels once for this machine, about a minute "
     "(later runs load them in about a second)"
@@ -72,6 +93,54 @@ def _has_cache_entry(dispatcher) -> bool:
     # numba's FunctionCache -> IndexDataCacheFile; _load_index() is {} for a missing index or
     # one written for another version of the source file or of numba.
     return bool(dispatcher._cache._cache_file._load_index())
+
+
+def sources_stamp(root: Path | None = None) -> str:
+    """A digest of every source file under ``root`` (navsim's package): path, size, mtime."""
+    root = Path(__file__).resolve().parent if root is None else Path(root)
+    digest = hashlib.blake2b(digest_size=16)
+    for path in sorted(root.rglob("*.py")):
+        stat = path.stat()
+        digest.update(f"{path.relative_to(root)}:{stat.st_size}:{stat.st_mtime_ns}\n".encode())
+    return digest.hexdigest()
+
+
+def drop_stale(modules: Iterable[str] = KERNEL_MODULES) -> int:
+    """Remove cached kernels made from other navsim sources than these; return how many files.
+
+    For each imported module of ``modules``, the cache folder of its kernels keeps a
+    ``STAMP`` of the sources (``sources_stamp``) its entries were made from; where it is
+    missing or differs, every cached kernel in that folder (numba's ``*.nbi`` index and
+    ``*.nbc`` data files) is removed and the stamp rewritten, before any kernel of the
+    process loads. Each folder is checked once per process. Where numba's layout is not the
+    expected one, or a folder cannot be written, nothing is removed.
+    """
+    stamp = None
+    removed = 0
+    for name in modules:
+        if name not in sys.modules:
+            continue
+        try:
+            folders = {Path(k._cache._cache_path) for k in _dispatchers(name)}
+        except (AttributeError, ImportError, TypeError):
+            continue
+        for folder in folders - {Path(f) for f in _fresh}:
+            _fresh.add(str(folder))
+            stamp = sources_stamp() if stamp is None else stamp
+            try:
+                if (folder / STAMP).read_text() == stamp:
+                    continue
+            except OSError:
+                pass
+            try:
+                for cached in [*folder.glob("*.nbi"), *folder.glob("*.nbc")]:
+                    cached.unlink(missing_ok=True)
+                    removed += 1
+                folder.mkdir(parents=True, exist_ok=True)
+                (folder / STAMP).write_text(stamp)
+            except OSError:
+                continue
+    return removed
 
 
 def uncached_modules(modules: Iterable[str] = EPISODE_MODULES) -> list[str] | None:

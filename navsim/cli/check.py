@@ -83,9 +83,11 @@ def _check_planner(args: argparse.Namespace) -> int:
 
     from navsim.agents import resolve_agent
     from navsim.config import Scenario
-    from navsim.kernels import CHECK_MODULES, announce
+    from navsim.kernels import CHECK_MODULES, announce, drop_stale
     from navsim.planner import check
+    from navsim.planner.check import space  # noqa: F401 (its kernels, for drop_stale)
 
+    drop_stale()  # before any kernel loads: none made from other sources
     scenario = Scenario()
     check_work("check-planner", scenario, args.objects, workers=1, allow=args.allow_large)
     try:
