@@ -66,8 +66,10 @@ def add_parser(subparsers) -> None:
     )
     budget = parser.add_mutually_exclusive_group(required=True)
     budget.add_argument(
-        "--episodes", type=positive_int, help="the estimate's own episodes (after ce's rounds)"
-    )
+        "--episodes", type=positive_int,
+        help="the estimate's own episodes (after ce's rounds); split: seeds, each flying its "
+        "spine and the branches it picks",
+    )  # fmt: skip
     budget.add_argument(
         "--until-rel-halfwidth", type=positive_float, metavar="R",
         help="fly batches until the 95%% half-width is at most R x the estimate "

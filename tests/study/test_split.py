@@ -146,20 +146,19 @@ def test_the_branching_rule_picks_by_zone_path_and_heading():
 
 
 def test_the_split_interval_covers_95_percent():
-    """Seeds whose value is a spine term plus branches chosen at random, as split forms it."""
+    """Seeds whose value is split's: at each draw a branch picked with its chance, ending in the
+    event with its rate, weighed p / chance (so a seed's hits per rule are binomial)."""
     rng = np.random.default_rng(11)
     p_mistake, chances, rates = 0.003, np.array([1.0, 0.3, 0.03]), np.array([0.6, 0.2, 0.01])
-    draws = np.array([1, 4, 40])  # draws per seed at each chance
+    draws = np.array([1, 4, 40])  # draws per seed under each rule
     truth = p_mistake * (draws * rates).sum()
-    covered, repetitions, n = 0, 1000, 400
-    for _ in range(repetitions):
-        seeds = []
-        for s in range(n):
-            value = 0.0
-            for chance, rate, count in zip(chances, rates, draws, strict=True):
-                picked = rng.random(count) < chance
-                value += (p_mistake / chance * (rng.random(picked.sum()) < rate)).sum()
-            seeds.append(SplitSeed(seed=s, value=value, flights=1, events=0, draws=0))
+    repetitions, n = 2000, 400
+    hits = rng.binomial(draws, chances * rates, size=(repetitions, n, 3))
+    values = (hits * (p_mistake / chances)).sum(axis=2)
+    covered = 0
+    for row in values:
+        seeds = [SplitSeed(seed=s, value=float(v), flights=1, events=0, draws=0)
+                 for s, v in enumerate(row)]  # fmt: skip
         low, high = summarize_split("unsafe", seeds).ci95
         covered += low <= truth <= high
     assert 0.92 <= covered / repetitions <= 0.98
