@@ -168,6 +168,11 @@ def _estimate(args: argparse.Namespace) -> int:
     elif args.proposal is not None:
         raise UsageError(f"{COMMAND}: --proposal: only with --method is")
     if args.method == "split":
+        from navsim.study.estimate import split_problem
+
+        problem = split_problem(agent.model)
+        if problem is not None:
+            raise UsageError(f"{COMMAND}: --agent: {problem}")
         for flag, value in (("--within", math.isfinite(args.within)), ("--once", args.once),
                             ("--defensive", args.defensive > 0)):  # fmt: skip
             if value:

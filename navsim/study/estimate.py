@@ -222,6 +222,25 @@ class SplitSeed:
     draws: int
 
 
+def split_problem(model) -> str | None:
+    """Why ``split`` cannot weigh ``model``'s labels (``FIELD: what, expected what``), or None.
+
+    Its weights are the fixed matrix's probabilities: a model that draws its matrix per
+    episode, or whose rows depend on the range, is refused.
+    """
+    if model.sample != "fixed":
+        return (
+            f"sample: the model {model.name!r} draws its matrix per episode "
+            '(sample = "dirichlet"), expected a fixed model to split'
+        )
+    if model.range_matrices is not None:
+        return (
+            f"rows_by_range: the model {model.name!r} has range-binned rows, which split does "
+            "not weigh; expected a model without"
+        )
+    return None
+
+
 def fly_split(
     scenario: Scenario,
     agent: Agent,
@@ -237,9 +256,14 @@ def fly_split(
     value are the same on any worker.
 
     Raises:
+        ValueError: ``split_problem`` found one in the agent's model.
         RuntimeError: the spine made more label draws than ``navsim.perception.split`` logs.
     """
     from navsim.episode import run_episode
+
+    problem = split_problem(agent.model)
+    if problem is not None:
+        raise ValueError(problem)
     from navsim.perception.proposal import right_labels
     from navsim.perception.split import SPLIT_LOG, Split
 

@@ -106,6 +106,30 @@ def test_the_compiled_and_the_python_sampler_split_alike():
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
 
 
+def test_split_refuses_a_model_it_cannot_weigh(tmp_path, capsys):
+    base = NEAR_ORACLE.model
+    binned = dataclasses.replace(base, range_matrices=np.stack([base.matrix] * 2),
+                                 range_bins_m=(0.0, 15.0, 30.0))  # fmt: skip
+    with pytest.raises(ValueError, match="^rows_by_range: .*expected a model without"):
+        estimates.fly_split(Scenario(), Agent("binned", binned), 15, 0, "unsafe")
+    drawn = dataclasses.replace(base, counts=base.matrix * 1000, sample="dirichlet")
+    assert 'sample = "dirichlet"' in estimates.split_problem(drawn)
+    model = tmp_path / "binned.toml"
+    text = (ROOT / "benchmarks" / "models" / "near-oracle-3e-3.toml").read_text()
+    model.write_text(text.replace('name = "near-oracle-3e-3"', 'name = "binned"') + (
+        "\n[rows_by_range]\nrange_bins_m = [0, 15, 30]\n"
+        "id = [[0.994, 0.003, 0.003], [0.994, 0.003, 0.003]]\n"
+        "ood = [[0.003, 0.994, 0.003], [0.003, 0.994, 0.003]]\n"
+        "bg = [[0.003, 0.003, 0.994], [0.003, 0.003, 0.994]]\n"
+    ))  # fmt: skip
+    argv = ["estimate", "--agent", str(model), "--objects", "15", "--event", "unsafe",
+            "--method", "split", "--episodes", "5", "--out", str(tmp_path / "out")]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "rows_by_range: the model 'binned'" in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
 def test_split_refuses_a_tilt_and_a_label_outside_the_model():
     from navsim.perception.proposal import Tilt
 
