@@ -170,8 +170,7 @@ class TiltedDraws:
         tilt.counts = np.zeros(p_rows.shape, dtype=np.int64)
         self.rows = _cumulative(p_rows if tilt.nominal else q_rows)
         self.log_ratio = _log_ratio(p_rows, q_rows)
-        right = None if model is None else right_labels(model.labels)
-        self.right = list(right) if right else np.argmax(p_rows, axis=1).tolist()
+        self.right = list(right_of(None if model is None else model.labels, p_rows))
         self.range_rows = self.range_log_ratio = None
         if model is not None and model.range_matrices is not None:
             q = model.range_matrices if tilt.range_matrices is None else tilt.range_matrices
@@ -285,6 +284,12 @@ def right_labels(labels: tuple[str, ...]) -> tuple[int, ...] | None:
         else:
             out.append(next(labels.index(k) for k, v in names.items() if true_class in v))
     return tuple(out)
+
+
+def right_of(labels: tuple[str, ...] | None, matrix: np.ndarray) -> tuple[int, ...]:
+    """Per true class, its right label: ``right_labels``, else each row's likeliest label."""
+    right = None if labels is None else right_labels(labels)
+    return right if right else tuple(np.argmax(np.asarray(matrix), axis=1).tolist())
 
 
 def _cumulative(rows: np.ndarray) -> list[list[float]]:

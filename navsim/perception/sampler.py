@@ -48,7 +48,7 @@ import numpy as np
 
 from navsim.config import PerceptionConfig
 from navsim.perception.model import PerceptionModel, range_bin, range_coverage_problem
-from navsim.perception.proposal import NO_TILT, Tilt, TiltedDraws, right_labels
+from navsim.perception.proposal import NO_TILT, Tilt, TiltedDraws, right_of
 from navsim.perception.sight import SightTest, _in_sight, occluders
 from navsim.perception.split import NO_SPLIT, Split, SplitDraws
 from navsim.seeding import object_rng
@@ -157,9 +157,7 @@ class LabelSampler:
             if tilt is not None:
                 raise ValueError("a splitting flight draws from the model: expected no tilt")
             n_labels = np.shape(matrix)[1]
-            right = None if model is None else right_labels(model.labels)
-            if right is None:
-                right = tuple(np.argmax(np.asarray(matrix), axis=1).tolist())
+            right = right_of(None if model is None else model.labels, matrix)
             offsets = self._radii + np.nan_to_num(np.asarray(world.zones_m, float), nan=0.0)
             self._split = SplitDraws(split, matrix, right, offsets)
             if not (-1 <= split.label < n_labels):

@@ -264,7 +264,7 @@ def fly_split(
     problem = split_problem(agent.model)
     if problem is not None:
         raise ValueError(problem)
-    from navsim.perception.proposal import right_labels
+    from navsim.perception.proposal import right_of
     from navsim.perception.split import SPLIT_LOG, Split
 
     spine = Split()
@@ -272,7 +272,7 @@ def fly_split(
     if spine.overflow:
         raise RuntimeError(f"seed {seed}: more than {SPLIT_LOG} label draws to split")
     matrix = np.asarray(agent.model.matrix, dtype=float)
-    right = right_labels(agent.model.labels) or tuple(np.argmax(matrix, axis=1).tolist())
+    right = right_of(agent.model.labels, matrix)
     hit = happened(record, event)
     value = math.exp(spine.log_weight) * hit
     flights, events = 1, int(hit)
