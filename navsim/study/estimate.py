@@ -41,6 +41,7 @@ import math
 import sqlite3
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -502,86 +503,76 @@ class Runner:
         Each finished episode is stored at once (an interruption loses only those in flight);
         ``on_batch`` hears of every ``CHUNK`` episodes done.
         """
-        out: dict[int, Flown] = {}
+        extra = (self.event, tilt, self.world, self.defensive)
+        return self._fly_seeds(seeds, lambda seed: self._key(tilt, seed), fly, extra, _flown)
+
+    def run_split(self, seeds: Sequence[int]) -> list[SplitSeed]:
+        """Fly ``split``'s seeds (``fly_split``), reading stored ones back.
+
+        ``flown`` grows by every flight made (or read back); ``on_batch`` hears of every
+        ``CHUNK`` seeds done, with the flights so far.
+        """
+        return self._fly_seeds(
+            seeds, self._split_key, fly_split, (self.event, self.world),
+            lambda record: SplitSeed(**record), lambda seed: seed.flights,
+        )  # fmt: skip
+
+    def _split_key(self, seed: int) -> str:
+        from navsim.study.store import code_version
+
+        rule = f"split|{BRANCHING!r}|{COLD!r}"
+        text = json.dumps(
+            [code_version(), self.identity, self.agent.name, self.n_objects, rule, seed]
+        )
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def _fly_seeds(
+        self,
+        seeds: Sequence[int],
+        key: Callable[[int], str],
+        function: Callable,
+        extra: tuple,
+        read_back: Callable[[dict], object],
+        flights: Callable[[object], int] = lambda result: 1,
+    ) -> list:
+        """The results of ``seeds`` in order: stored ones read back, the rest flown.
+
+        ``function(scenario, agent, N, seed, *extra)`` flies a seed the store lacks, in
+        ``jobs`` workers; every result is stored at once under ``key(seed)``.
+
+        ``flown`` grows by the ``flights`` of every result; ``on_batch`` hears the flights so
+        far after every ``CHUNK`` seeds and at the end.
+        """
+        out: dict[int, object] = {}
         todo = []
         for seed in seeds:
-            stored = None if self.store is None else self.store.get(self._key(tilt, seed))
+            stored = None if self.store is None else self.store.get(key(seed))
             if stored is None:
                 todo.append(seed)
             else:
-                out[seed] = _flown(stored)
+                out[seed] = read_back(stored)
         args = (self.scenario, self.agent, self.n_objects)
         if self.jobs == 1:
-            results = (
-                fly(*args, seed, self.event, tilt, self.world, self.defensive) for seed in todo
-            )
+            results = (function(*args, seed, *extra) for seed in todo)
         else:
             from joblib import Parallel, delayed
 
             results = Parallel(n_jobs=self.jobs, return_as="generator")(
-                delayed(fly)(*args, seed, self.event, tilt, self.world, self.defensive)
-                for seed in todo
+                delayed(function)(*args, seed, *extra) for seed in todo
             )
-        done = len(out)
-        for seed, flown in zip(todo, results, strict=True):
-            out[seed] = flown
+        done, so_far = len(out), sum(map(flights, out.values()))
+        for seed, result in zip(todo, results, strict=True):
+            out[seed] = result
             if self.store is not None:
-                self.store.put(self._key(tilt, seed), asdict(flown))
+                self.store.put(key(seed), asdict(result))
             done += 1
+            so_far += flights(result)
             if self.on_batch is not None and done % CHUNK == 0:
-                self.on_batch(self.flown + done)
-        self.flown += len(seeds)
+                self.on_batch(self.flown + so_far)
+        self.flown += so_far
         if self.on_batch is not None and len(seeds) % CHUNK:
             self.on_batch(self.flown)
         return [out[seed] for seed in seeds]
-
-
-def _split_key(runner: Runner, seed: int) -> str:
-    from navsim.study.store import code_version
-
-    rule = f"split|{BRANCHING!r}|{COLD!r}"
-    text = json.dumps(
-        [code_version(), runner.identity, runner.agent.name, runner.n_objects, rule, seed]
-    )
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def run_split(runner: Runner, seeds: Sequence[int]) -> list[SplitSeed]:
-    """Fly ``split``'s seeds (``fly_split``) through ``runner``'s store and workers.
-
-    ``runner.flown`` grows by every flight made (or read back); ``on_batch`` hears of every
-    ``CHUNK`` seeds done.
-    """
-    out: dict[int, SplitSeed] = {}
-    todo = []
-    for seed in seeds:
-        stored = None if runner.store is None else runner.store.get(_split_key(runner, seed))
-        if stored is None:
-            todo.append(seed)
-        else:
-            out[seed] = SplitSeed(**stored)
-    args = (runner.scenario, runner.agent, runner.n_objects)
-    if runner.jobs == 1:
-        results = (fly_split(*args, seed, runner.event, runner.world) for seed in todo)
-    else:
-        from joblib import Parallel, delayed
-
-        results = Parallel(n_jobs=runner.jobs, return_as="generator")(
-            delayed(fly_split)(*args, seed, runner.event, runner.world) for seed in todo
-        )
-    done = len(out)
-    for seed, flown in zip(todo, results, strict=True):
-        out[seed] = flown
-        if runner.store is not None:
-            runner.store.put(_split_key(runner, seed), asdict(flown))
-        done += 1
-        if runner.on_batch is not None and done % CHUNK == 0:
-            runner.on_batch(runner.flown + sum(out[s].flights for s in out))
-    ordered = [out[seed] for seed in seeds]
-    runner.flown += sum(s.flights for s in ordered)
-    if runner.on_batch is not None and len(seeds) % CHUNK:
-        runner.on_batch(runner.flown)
-    return ordered
 
 
 def _flown(record: dict) -> Flown:
@@ -626,9 +617,6 @@ def estimate(
     Seeds: the cross-entropy rounds fly ``round_episodes`` seeds each from ``first_seed`` on
     (as far as they go), the estimate's own episodes the seeds after them.
     """
-    if method == "split":
-        return _estimate_split(runner, episodes, until_rel_halfwidth, max_episodes, batch,
-                               first_seed)  # fmt: skip
     p_rows = np.asarray(runner.agent.model.matrix, dtype=float)
     tilt, history, first = None, [], first_seed
     if method == "is":
@@ -657,45 +645,32 @@ def estimate(
             if level == 0.0:  # the elite all had the event: Q has found it
                 break
         tilt = runner.rows(q)
-    own: list[Flown] = []
+    if method == "split":
+        fly_seeds, summary = runner.run_split, partial(summarize_split, runner.event)
+    else:
+
+        def fly_seeds(seeds: Sequence[int]) -> list[Flown]:
+            return runner.run(seeds, tilt)
+
+        def summary(own: Sequence[Flown]) -> Estimate:
+            return summarize(runner.event, method, own, spent=runner.flown)
+
+    own: list = []
     if episodes is not None:
-        own = runner.run(range(first, first + episodes), tilt)
+        own = fly_seeds(range(first, first + episodes))
     else:
         while len(own) < max_episodes:
             size = min(batch, max_episodes - len(own))
-            own += runner.run(range(first + len(own), first + len(own) + size), tilt)
-            result = summarize(runner.event, method, own, spent=0)
+            own += fly_seeds(range(first + len(own), first + len(own) + size))
+            result = summary(own)
             low, high = result.ci95
             if result.events and (high - low) / 2 <= until_rel_halfwidth * result.probability:
                 break
-    result = summarize(runner.event, method, own, spent=runner.flown)
+    result = summary(own)
     result.rounds = history
     if method == "ce":
         result.proposal = tilt.matrix.tolist()
     return result
-
-
-def _estimate_split(
-    runner: Runner,
-    seeds: int | None,
-    until_rel_halfwidth: float | None,
-    max_seeds: int,
-    batch: int,
-    first: int,
-) -> Estimate:
-    """``estimate``'s ``split``: ``seeds`` seeds, or batches until the half-width is reached."""
-    own: list[SplitSeed] = []
-    if seeds is not None:
-        own = run_split(runner, range(first, first + seeds))
-    else:
-        while len(own) < max_seeds:
-            size = min(batch, max_seeds - len(own))
-            own += run_split(runner, range(first + len(own), first + len(own) + size))
-            result = summarize_split(runner.event, own)
-            low, high = result.ci95
-            if result.events and (high - low) / 2 <= until_rel_halfwidth * result.probability:
-                break
-    return summarize_split(runner.event, own)
 
 
 def format_estimate(result: Estimate, *, agent: str, n_objects: int) -> str:
