@@ -70,7 +70,7 @@ KERNEL_MODULES = (
 STAMP = "navsim-sources.stamp"
 """The file beside a cache folder's kernels that names the navsim sources they were made from."""
 
-_fresh: set[str] = set()  # cache folders this process has already checked
+_fresh: set[Path] = set()  # cache folders this process has already checked
 
 COMPILE_LINE = (
     "navsim: compiling navsim's kernels once for this machine, about a minute "
@@ -124,8 +124,8 @@ def drop_stale(modules: Iterable[str] = KERNEL_MODULES) -> int:
             folders = {Path(k._cache._cache_path) for k in _dispatchers(name)}
         except (AttributeError, ImportError, TypeError):
             continue
-        for folder in folders - {Path(f) for f in _fresh}:
-            _fresh.add(str(folder))
+        for folder in folders - _fresh:
+            _fresh.add(folder)
             stamp = sources_stamp() if stamp is None else stamp
             try:
                 if (folder / STAMP).read_text() == stamp:

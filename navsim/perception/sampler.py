@@ -234,6 +234,8 @@ class LabelSampler:
             if label != labels[i]:
                 labels[i] = label
                 changed.append(i)
+        if self._split is not None:
+            self._split.push()
         self.drawn = np.array(drawn, dtype=np.int64)
         self.missed = np.array(missed, dtype=np.int64)
         self.changes += len(changed)
@@ -335,7 +337,6 @@ class LabelSampler:
             along = float(offset @ self._heading) if self._heading is not None else 0.0
             ahead = along / distance if distance > 0.0 else 0.0
             label = self._split.take(i, true_class, label, distance, ahead)
-            self._split.push()
         return label
 
     def _draw_tilted(self, i: int, position: np.ndarray) -> int | None:
